@@ -1,0 +1,289 @@
+"""Mission configuration: the one schema shared by the CLI, the offline simulators
+and (through parameter descriptors) the ROS nodes.
+
+Every value is SI, angles in radians. `load_mission` / `mission_from_dict` check
+everything before anything runs and raise `ConfigError` naming the key, the value
+and the allowed range.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from .errors import ConfigError
+
+INF = math.inf
+REQUIRED = object()  # marker: the key has no default
+
+
+@dataclass(frozen=True)
+class Param:
+    """One configuration key: its type, unit, default and allowed range."""
+
+    name: str
+    unit: str
+    description: str
+    default: Any = REQUIRED
+    kind: type = float
+    low: float = -INF  # bounds of the allowed range
+    high: float = INF
+    low_open: bool = True  # True: the bound itself is excluded
+    high_open: bool = False
+    choices: tuple = ()
+    nullable: bool = False  # None means "derived from the other keys"
+
+    def range_text(self) -> str:
+        if self.choices:
+            return "one of " + ", ".join(map(str, self.choices))
+        lo = "(" if self.low_open else "["
+        hi = ")" if self.high_open else "]"
+        text = f"{lo}{_fmt(self.low)}, {_fmt(self.high)}{hi}"
+        return text + (" or null (derived)" if self.nullable else "")
+
+    def check(self, value: Any) -> Any:
+        """Return the value coerced to the key's type, or raise ConfigError."""
+        if value is None and self.nullable:
+            return None
+        if self.kind is str:
+            if not isinstance(value, str) or value not in self.choices:
+                raise ConfigError(f"{self.name} = {value!r}: must be {self.range_text()}")
+            return value
+        # YAML gives ints for whole numbers; bools are ints in Python and are refused.
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(
+                f"{self.name} = {value!r}: must be a number in {self.range_text()} {self.unit}, "
+                f"not {type(value).__name__}")
+        value = float(value)
+        if math.isnan(value):
+            raise ConfigError(f"{self.name} = nan: must be a number in {self.range_text()} {self.unit}")
+        below = value <= self.low if self.low_open else value < self.low
+        above = value >= self.high if self.high_open else value > self.high
+        if below or above:
+            raise ConfigError(
+                f"{self.name} = {_fmt(value)}: outside the allowed range {self.range_text()} {self.unit}")
+        return value
+
+
+def _fmt(x: float) -> str:
+    if x == INF:
+        return ".inf"
+    if x == -INF:
+        return "-.inf"
+    return f"{x:g}"
+
+
+SCENARIOS = ("A", "B", "C", "D")
+DEPLOY_LAWS = ("measured", "scheduled")
+
+# The schema, in the order a mission file lists it.
+SCHEMA: tuple[Param, ...] = (
+    Param("scenario", "", "mission profile of the paper's Table 1", kind=str, choices=SCENARIOS),
+    Param("payload_mass", "kg", "point-mass payload at the tether tip", low=0.0),
+    Param("hub_radius", "m", "hub rim radius r where the tether leaves the hub", low=0.0),
+    Param("hub_inertia", "kg m^2", "hub moment of inertia about its axis", low=0.0),
+    Param("final_length", "m", "tether length L_f at the end of deployment", low=0.0),
+    Param("final_rate", "rad/s", "hub rate at the end of the mission", low=0.0),
+    Param("control_period", "s", "period of the controller (and of the simulator's lockstep)",
+          low=0.0),
+    Param("power_limit", "W", "motor power limit P; .inf selects the unlimited-power laws",
+          default=INF, low=0.0),
+    Param("torque_limit", "N m", "hub motor torque limit; .inf is an ideal motor",
+          default=INF, low=0.0),
+    Param("winch_rate_limit", "m/s", "winch reel-out rate limit", default=INF, low=0.0),
+    Param("winch_accel_limit", "m/s^2",
+          "winch acceleration limit; .inf is an ideal winch that steps to the commanded rate",
+          default=INF, low=0.0),
+    Param("deploy_start_rate", "rad/s",
+          "hub rate at the start of deployment; null: final_rate", default=None, low=0.0,
+          nullable=True),
+    Param("deploy_end_rate", "rad/s",
+          "hub rate at the end of deployment; null: final_rate for D, deploy_start_rate for A, B",
+          default=None, low=0.0, nullable=True),
+    Param("deploy_angle", "rad", "nominal tether angle during an unlimited-power deployment",
+          default=math.pi / 2, low=0.0, high=math.pi / 2),
+    Param("beta", "", "fraction of final_length at which the angle ramps to 0 (Eq. 30); "
+          "0 keeps the angle constant", default=0.0, low=0.0, high=1.0, low_open=False,
+          high_open=True),
+    Param("final_spin_accel", "rad/s^2",
+          "hub acceleration in an unlimited-power final spin; null: the Eq. 18 bound",
+          default=None, low=0.0, nullable=True),
+    Param("deploy_law", "", "constrained-power deployment law: Eq. 7 on the measured state, "
+          "or L(t) of Eq. 41", default="measured", kind=str, choices=DEPLOY_LAWS),
+    Param("initial_length", "m", "tether length at the start (L = 0 is a singularity of the "
+          "tether-angle equation); null: 1e-4 final_length", default=None, low=0.0,
+          nullable=True),
+)
+PARAMS: dict[str, Param] = {p.name: p for p in SCHEMA}
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A validated mission: schema keys with every derived (null) value resolved."""
+
+    scenario: str
+    payload_mass: float
+    hub_radius: float
+    hub_inertia: float
+    final_length: float
+    final_rate: float
+    control_period: float
+    power_limit: float
+    torque_limit: float
+    winch_rate_limit: float
+    winch_accel_limit: float
+    deploy_start_rate: float
+    deploy_end_rate: float
+    deploy_angle: float
+    beta: float
+    final_spin_accel: float
+    deploy_law: str
+    initial_length: float
+
+    @property
+    def unlimited_power(self) -> bool:
+        return math.isinf(self.power_limit)
+
+    @property
+    def has_final_spin(self) -> bool:
+        return self.deploy_end_rate < self.final_rate
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def replace(self, **changes: Any) -> "Mission":
+        return mission_from_dict({**self.to_dict(), **changes})
+
+
+def final_spin_accel_bound(r: float, length: float, rate: float) -> float:
+    """Eq. 18: the largest constant hub acceleration for which Eq. 16 has a solution."""
+    return (r / length) * rate**2 / math.sqrt(1.0 - (r / length) ** 2)
+
+
+def mission_from_dict(values: Mapping[str, Any]) -> Mission:
+    """Validate a mapping of schema keys and return the resolved Mission."""
+    if not isinstance(values, Mapping):
+        raise ConfigError(f"a mission is a mapping of keys to values, not {type(values).__name__}")
+    unknown = sorted(set(values) - set(PARAMS))
+    if unknown:
+        raise ConfigError(f"unknown key(s) {', '.join(map(repr, unknown))}; "
+                          f"known keys: {', '.join(PARAMS)}")
+    v: dict[str, Any] = {}
+    for p in SCHEMA:
+        if p.name in values:
+            v[p.name] = p.check(values[p.name])
+        elif p.default is REQUIRED:
+            raise ConfigError(f"missing key {p.name!r} ({p.description}; {p.range_text()} {p.unit})")
+        else:
+            v[p.name] = p.default
+    _resolve_and_cross_check(v)
+    return Mission(**v)
+
+
+def _resolve_and_cross_check(v: dict[str, Any]) -> None:
+    r, lf, wf, sc = v["hub_radius"], v["final_length"], v["final_rate"], v["scenario"]
+    if lf <= r:
+        raise ConfigError(f"final_length = {_fmt(lf)}: must exceed hub_radius = {_fmt(r)} m")
+    if v["initial_length"] is None:
+        v["initial_length"] = 1e-4 * lf
+    if not v["initial_length"] < lf:
+        raise ConfigError(f"initial_length = {_fmt(v['initial_length'])}: must be in (0, "
+                          f"final_length = {_fmt(lf)}) m")
+
+    ws = wf if v["deploy_start_rate"] is None else v["deploy_start_rate"]
+    we = v["deploy_end_rate"]
+    if we is None:
+        if sc == "C":
+            raise ConfigError("deploy_end_rate is required for scenario C "
+                              f"(in (deploy_start_rate, final_rate) = ({_fmt(ws)}, {_fmt(wf)}) rad/s)")
+        we = wf if sc == "D" else ws
+    if ws > wf:
+        raise ConfigError(f"deploy_start_rate = {_fmt(ws)}: must not exceed final_rate = {_fmt(wf)} rad/s")
+    if we > wf:
+        raise ConfigError(f"deploy_end_rate = {_fmt(we)}: must not exceed final_rate = {_fmt(wf)} rad/s")
+    if we < ws:
+        raise ConfigError(f"deploy_end_rate = {_fmt(we)}: must not be below deploy_start_rate "
+                          f"= {_fmt(ws)} rad/s (deployment rates never decrease)")
+    rule = {  # Table 1: what each scenario does with the hub rate
+        "A": (ws == wf, "scenario A deploys at final_rate: deploy_start_rate must equal final_rate"),
+        "B": (ws == we, "scenario B deploys at a constant rate: deploy_end_rate must equal deploy_start_rate"),
+        "C": (ws < we < wf, "scenario C accelerates during deployment to below final_rate: need "
+                            "deploy_start_rate < deploy_end_rate < final_rate"),
+        "D": (ws < we == wf, "scenario D accelerates during deployment to final_rate: need "
+                             "deploy_start_rate < deploy_end_rate = final_rate"),
+    }[sc]
+    if not rule[0]:
+        raise ConfigError(f"deploy_start_rate = {_fmt(ws)}, deploy_end_rate = {_fmt(we)}, "
+                          f"final_rate = {_fmt(wf)}: {rule[1]}")
+    v["deploy_start_rate"], v["deploy_end_rate"] = ws, we
+
+    if v["beta"] > 0 and (sc in ("C", "D") or not math.isinf(v["power_limit"])):
+        raise ConfigError(f"beta = {_fmt(v['beta'])}: the modified angle profile (Eq. 30) applies to "
+                          "unlimited-power scenarios A and B only; allowed range there [0, 1), "
+                          "here 0")
+
+    bound = final_spin_accel_bound(r, lf, we)
+    if v["final_spin_accel"] is None:
+        v["final_spin_accel"] = bound
+    elif v["final_spin_accel"] > bound * (1 + 1e-12):
+        raise ConfigError(f"final_spin_accel = {_fmt(v['final_spin_accel'])}: beyond the Eq. 18 bound; "
+                          f"allowed range (0, {bound:.6g}] rad/s^2")
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that reads 1e3 and 2.5e8 as floats (YAML 1.2), not as strings (YAML 1.1)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+                 |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+                 |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+                 |[-+]?\.(?:inf|Inf|INF)
+                 |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."))
+
+
+def read_yaml(text: str):
+    """Parse YAML with the mission loader."""
+    return yaml.load(text, Loader=_Loader)
+
+
+def load_mission(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Mission:
+    """Read a mission YAML file, apply `overrides` (already parsed values), validate."""
+    path = Path(path)
+    try:
+        data = read_yaml(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"mission file {str(path)!r} does not exist") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"mission file {str(path)!r} is not valid YAML: {exc}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"mission file {str(path)!r} must hold a mapping of keys, "
+                          f"not {type(data).__name__}")
+    try:
+        return mission_from_dict({**data, **(overrides or {})})
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Parse one `key=value` override; the value is read as YAML (so .inf, 1e3, null work)."""
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError(f"--set {text!r}: expected key=value")
+    if key not in PARAMS:
+        raise ConfigError(f"--set {text!r}: unknown key {key!r}; known keys: {', '.join(PARAMS)}")
+    try:
+        value = read_yaml(raw)
+    except yaml.YAMLError:
+        raise ConfigError(f"--set {text!r}: value {raw!r} is not a YAML scalar") from None
+    return key, value
