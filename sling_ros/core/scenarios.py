@@ -104,6 +104,12 @@ def build_phases(ms: Mission, pl: Plan) -> list[PhaseFactory]:
     unlimited = ms.unlimited_power
     alpha = pl.deploy_alpha
 
+    def ahead(s):
+        """The tether angle half a control period ahead: a feedback law evaluated there
+        makes up for the half-period lag of the zero-order hold, so the sampled law
+        converges to the continuous one at second order in the control period."""
+        return s.phi + 0.5 * ms.control_period * s.phi_dot
+
     def initial_spin(t0, s0):
         return Phase("initial_spin", HubProfile(w0, 0.0, w0), _hold(s0.length), ("rate", w0),
                      _zero)
@@ -149,15 +155,16 @@ def build_phases(ms: Mission, pl: Plan) -> list[PhaseFactory]:
                     return 0.5 * power / (m * w0 * w0 * (r + length(tau)))  # Eq. 40
                 winch = WinchSchedule(length, rate)
             else:  # Eq. 7 on the measured hub rate and tether angle (Fig. 5)
-                winch = WinchFeedback(lambda tau, s: laws.control_i_rate(r, s.theta_dot, s.phi + 0.5 * ms.control_period * s.phi_dot))
+                winch = WinchFeedback(lambda tau, s: laws.control_i_rate(r, s.theta_dot, ahead(s)))
             return Phase("deployment", hub, winch, ("length", lf), angle)
 
-        def angle2(tau, s):  # constrained Control II: phi from Eq. 43 on the measured state
+        def angle2(tau, s):  # constrained Control II: Eq. 43's angle for the measured state
             return laws.control_ii_power_angle(power, ms.hub_inertia, m, r, s.theta_dot, alpha,
                                                s.length)
-        return Phase("deployment", hub, WinchFeedback(
-            lambda tau, s: laws.control_ii_rate(r, s.theta_dot, alpha, angle2(tau, s), s.length)),
-            ("length", lf), angle2)
+
+        def rate2(tau, s):  # Eq. 9 on the measured state, like Eq. 7 in Fig. 5
+            return laws.control_ii_rate(r, s.theta_dot, alpha, ahead(s), s.length)
+        return Phase("deployment", hub, WinchFeedback(rate2), ("length", lf), angle2)
 
     def final_spin(t0, s0):
         if unlimited:  # Control III: constant acceleration, L = L_f (Eqs. 16-18)

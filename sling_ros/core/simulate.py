@@ -87,11 +87,14 @@ def summarize(ms: Mission, pl: Plan, series: dict[str, np.ndarray],
     starts = dict(transitions)
     starts["initial_spin"] = 0.0  # an ideal motor spins the rigid sling up before the run starts
     names = [n for n, _ in transitions if n != COMPLETE]
+    t = series["t"]
     phases = []
     for i, name in enumerate(names):
         end = starts.get(names[i + 1] if i + 1 < len(names) else COMPLETE, math.nan)
-        phases.append({"name": name, "start_s": starts[name], "duration_s": end - starts[name]})
-    t = series["t"]
+        energy = (np.interp(end if math.isfinite(end) else t[-1], t, series["input_energy"])
+                  - (0.0 if i == 0 else np.interp(starts[name], t, series["input_energy"])))
+        phases.append({"name": name, "start_s": starts[name], "duration_s": end - starts[name],
+                       "input_energy_J": float(energy)})
     completed = COMPLETE in starts
     mission_time = starts.get(COMPLETE, math.nan)
     at_end = int(np.searchsorted(t, mission_time)) if completed else len(t) - 1

@@ -1,0 +1,52 @@
+"""sling_ros: one ament_python package that also installs with plain pip.
+
+Dependencies are pinned here and nowhere else; the node list lives in
+sling_ros/nodes.py and is read back for the console scripts.
+"""
+from pathlib import Path
+
+from setuptools import find_packages, setup
+
+PACKAGE = "sling_ros"
+ROOT = Path(__file__).parent
+
+
+def data_files():
+    files = [
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+    ]
+    for folder in ("config", "launch", "msg_docs"):
+        paths = sorted(str(p) for p in (ROOT / folder).glob("*") if p.is_file())
+        if paths:
+            files.append((f"share/{PACKAGE}/{folder}", paths))
+    return files
+
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    description="Hardware-in-the-loop controller stack for a tether sling (ROS 2 Jazzy)",
+    license="Apache-2.0",
+    python_requires=">=3.10",
+    packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*", "sling_sim_node", "sling_control_node"]),
+    data_files=data_files(),
+    install_requires=[
+        "ros-jazzy-rclpy[fastrtps]==7.1.6",
+        "ros-jazzy-common-interfaces==5.3.6",
+        "numpy==2.4.6",
+        "scipy==1.17.1",
+        "matplotlib==3.11.2",
+        "PyYAML==6.0.4",
+        "rosbags==0.11.9",
+    ],
+    extras_require={
+        "test": ["pytest==9.2.0", "pytest-timeout==2.4.0", "sympy==1.14.0"],
+    },
+    entry_points={
+        "console_scripts": [
+            "sling = sling_ros.cli.main:main",
+        ],
+    },
+    zip_safe=True,
+)

@@ -1,0 +1,1 @@
+"""The `sling` command line: plan, simulate (offline), and the ROS stack's run and report."""

@@ -1,0 +1,209 @@
+"""`sling`: plan and simulate missions from a mission file.
+
+    sling plan     --config FILE [--set key=value]... [--json]
+    sling simulate --config FILE [--set key=value]... [--json] [--continuous]
+                   [--extend SECONDS] [--plot FILE.png] [--csv FILE]
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+from ..core.config import Mission, load_mission, parse_override
+from ..core.errors import SlingError
+from ..core.planner import plan
+from ..core.simulate import COLUMNS, PHASE_NAMES, Run, simulate, simulate_continuous
+
+
+def _mission_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", required=True, metavar="FILE", help="mission YAML file")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override one mission key (repeatable); the value is YAML")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def load(args) -> Mission:
+    return load_mission(args.config, dict(parse_override(s) for s in args.set))
+
+
+def jsonable(value):
+    """JSON has no NaN or infinity: write them as null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    return value
+
+
+def print_json(obj) -> None:
+    print(json.dumps(jsonable(obj), indent=2))
+
+
+def fmt_time(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "—"
+    return f"{seconds:,.1f} s" + (f" ({seconds / 3600:.2f} h)" if seconds >= 3600 else "")
+
+
+def fmt_si(value: float, unit: str) -> str:
+    for scale, prefix in ((1e9, "G"), (1e6, "M"), (1e3, "k"), (1.0, "")):
+        if abs(value) >= scale:
+            return f"{value / scale:,.4g} {prefix}{unit}"
+    return f"{value:.4g} {unit}"
+
+
+def phase_table(phases: list[dict]) -> str:
+    rows = [f"  {'phase':<14}{'start':>24}{'duration':>24}{'motor energy':>16}"]
+    for p in phases:
+        energy = fmt_si(p["input_energy_J"], "J") if "input_energy_J" in p else ""
+        rows.append(f"  {p['name']:<14}{fmt_time(p['start_s']):>24}"
+                    f"{fmt_time(p['duration_s']):>24}{energy:>16}")
+    return "\n".join(rows)
+
+
+def cmd_plan(args) -> int:
+    ms = load(args)
+    pl = plan(ms)
+    out = {
+        "scenario": ms.scenario,
+        "unlimited_power": ms.unlimited_power,
+        "control_period_s": ms.control_period,
+        "mission_time_s": pl.mission_time,
+        "phases": [{"name": p.name, "start_s": p.start, "duration_s": p.duration}
+                   for p in pl.phases],
+        "deploy_alpha_rad_s2": pl.deploy_alpha,
+        "final_spin_accel_rad_s2": pl.final_spin_accel if ms.has_final_spin else None,
+        "final_spin_accel_bound_rad_s2": pl.final_spin_accel_bound,
+        "nominal_tension_N": pl.nominal_tension,
+        **pl.extras,
+    }
+    if args.json:
+        print_json(out)
+        return 0
+    power = "unlimited power" if ms.unlimited_power else f"P = {fmt_si(ms.power_limit, 'W')}"
+    print(f"Plan: scenario {ms.scenario}, {power} (analytic)")
+    print(phase_table(out["phases"]))
+    print(f"  mission time      {fmt_time(pl.mission_time)}")
+    print(f"  nominal tension   {fmt_si(pl.nominal_tension, 'N')}")
+    print(f"  Eq. 18 bound      {pl.final_spin_accel_bound:.4g} rad/s^2")
+    for key, value in pl.extras.items():
+        print(f"  {key:<18}{value:.6g}")
+    return 0
+
+
+class ProgressBar:
+    """Sim-time progress on a terminal (stderr), silent when not a terminal."""
+
+    def __init__(self, total: float, stream=sys.stderr, width: int = 30):
+        self.total, self.stream, self.width = max(total, 1e-9), stream, width
+        self.enabled = stream.isatty()
+
+    def __call__(self, t: float, phase: str) -> None:
+        if not self.enabled:
+            return
+        frac = min(1.0, t / self.total)
+        bar = "#" * int(frac * self.width)
+        self.stream.write(f"\r  [{bar:<{self.width}}] {frac:5.1%}  t = {fmt_time(t):<24}{phase:<14}")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\r" + " " * (self.width + 60) + "\r")
+            self.stream.flush()
+
+
+def summary_text(summary: dict, title: str) -> str:
+    lines = [title, phase_table(summary["phases"]),
+             f"  mission time      {fmt_time(summary['mission_time_s'])}"
+             + ("" if summary["completed"] else "   (NOT COMPLETED)"),
+             f"  peak tension      {fmt_si(summary['peak_tension_N'], 'N')} at "
+             f"{fmt_time(summary['peak_tension_time_s'])}",
+             f"  nominal tension   {fmt_si(summary['nominal_tension_N'], 'N')}",
+             f"  final hub rate    {summary['final_hub_rate_rad_s']:.6g} rad/s, "
+             f"length {fmt_si(summary['final_length_m'], 'm')}",
+             f"  kinetic energy    {fmt_si(summary['final_kinetic_energy_J'], 'J')}",
+             f"  input energy      {fmt_si(summary['input_energy_J'], 'J')}",
+             f"  tether braking    {fmt_si(summary['tether_braking_energy_J'], 'J')}"]
+    return "\n".join(lines)
+
+
+def write_csv(run: Run, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(COLUMNS)
+        cols = [run.series[c] for c in COLUMNS]
+        for row in zip(*cols):
+            w.writerow([*(f"{v:.12g}" for v in row[:-1]), PHASE_NAMES[int(row[-1])]])
+
+
+def cmd_simulate(args) -> int:
+    ms = load(args)
+    if args.extend < 0 or not math.isfinite(args.extend):
+        raise SlingError(f"--extend {args.extend}: must be a finite number of seconds >= 0")
+    bar = ProgressBar(plan(ms).mission_time + args.extend)
+    try:
+        if args.continuous:
+            run = simulate_continuous(ms, extend=args.extend)
+        else:
+            run = simulate(ms, extend=args.extend, progress=bar)
+    finally:
+        bar.close()
+    summary = dict(run.summary, method=run.method, steps=run.steps)
+    if args.csv:
+        write_csv(run, Path(args.csv))
+    if args.plot:
+        power = "unlimited power" if ms.unlimited_power else f"P = {fmt_si(ms.power_limit, 'W')}"
+        plot_mission_for(run, args.plot, f"Scenario {ms.scenario}, {power} — {run.method}, "
+                                         f"control period {ms.control_period:g} s")
+    if args.json:
+        print_json(summary)
+    else:
+        print(summary_text(summary, f"Simulation ({run.method}): scenario {ms.scenario}, "
+                                    f"control period {ms.control_period:g} s, {run.steps} steps"))
+        for label, value in (("figure", args.plot), ("csv", args.csv)):
+            if value:
+                print(f"  {label:<18}{value}")
+    return 0 if summary["completed"] else 1
+
+
+def plot_mission_for(run: Run, path, title: str) -> None:
+    from .figures import plot_mission  # matplotlib only when a figure is asked for
+    plot_mission(run.series, run.summary["phases"], path, title)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sling", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("plan", help="analytic phase and mission times")
+    _mission_args(p)
+    p.set_defaults(func=cmd_plan)
+    p = sub.add_parser("simulate", help="offline closed-loop run (or --continuous reference)")
+    _mission_args(p)
+    p.add_argument("--continuous", action="store_true",
+                   help="continuous-time reference run (solve_ivp) instead of the sampled loop")
+    p.add_argument("--extend", type=float, default=0.0, metavar="SECONDS",
+                   help="run on after the mission, holding final rate and length")
+    p.add_argument("--plot", metavar="FILE.png", help="write the paper-style figure")
+    p.add_argument("--csv", metavar="FILE", help="write the time series")
+    p.set_defaults(func=cmd_simulate)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except SlingError as exc:
+        print(f"sling {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
