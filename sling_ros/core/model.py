@@ -22,10 +22,10 @@ from typing import NamedTuple
 from .config import Mission
 from .errors import CommandError
 
-# RK4 sub-step size, in radians of the fastest oscillation (see `_rate_scale`):
-# far inside RK4's stability limit (2.8 rad); results change by < 1e-5 between
-# 0.25 and 1.0 on the paper's cases.
-SUBSTEP_SCALE = 0.5
+# RK4 sub-step size, in radians of the fastest oscillation (see `_rate_scale`).
+# Far inside RK4's stability limit (2.8 rad); at 0.25 the energy ledger of every
+# shipped mission closes to < 1e-6 (at 0.5 the tabletop spin-up does not).
+SUBSTEP_SCALE = 0.25
 
 
 class SlingState(NamedTuple):
@@ -245,13 +245,16 @@ class Plant:
             return wdd, phdd, m * (r * wdd * sn + r * wd * wd * cs + L * rel * rel - lacc) * Ld
 
         th, wd, ph, phd, L, Ld, e_in, e_br = y
-        n = max(1, math.ceil(dt * _rate_scale(y, p) / SUBSTEP_SCALE))
+        k1 = f(L, Ld, wd, ph, phd)
+        # sqrt(|phi_ddot|): a strongly forced swing (a short tether on an accelerating hub)
+        scale = _rate_scale(y, p) + math.sqrt(abs(k1[1]))
+        n = max(1, math.ceil(dt * scale / SUBSTEP_SCALE))
         h = dt / n
         hh = 0.5 * h
-        for _ in range(n):
+        for i in range(n):
             Lm, Ldm = L + hh * Ld + 0.5 * lacc * hh * hh, Ld + lacc * hh  # mid-step
             L1, Ld1 = L + h * Ld + 0.5 * lacc * h * h, Ld + lacc * h  # end of sub-step
-            a1, b1, c1 = f(L, Ld, wd, ph, phd)
+            a1, b1, c1 = k1 if i == 0 else f(L, Ld, wd, ph, phd)
             w2, p2, q2 = wd + hh * a1, ph + hh * phd, phd + hh * b1
             a2, b2, c2 = f(Lm, Ldm, w2, p2, q2)
             w3, p3, q3 = wd + hh * a2, ph + hh * q2, phd + hh * b2

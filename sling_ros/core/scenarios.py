@@ -68,17 +68,15 @@ class Phase:
     name: str
     hub: HubProfile | HubPower
     winch: WinchSchedule | WinchFeedback
-    end: tuple[str, float]  # ("length", L_f) | ("rate", w) | ("time", tau_end) | ("never", 0)
+    end: tuple[str, float]  # ("length", L_f) | ("rate", w) | ("never", 0)
     nominal_angle: Callable[[float, SlingState], float]  # reference phi for plots (rad)
 
-    def done(self, tau: float, s: SlingState, final_length: float) -> bool:
+    def done(self, s: SlingState, final_length: float) -> bool:
         kind, value = self.end
         if kind == "length":
             return s.length >= value - LENGTH_TOL * final_length
         if kind == "rate":
             return s.theta_dot >= value * (1.0 - RATE_TOL)
-        if kind == "time":
-            return tau >= value - 1e-9 * max(1.0, value)
         return False
 
 
@@ -170,7 +168,7 @@ def build_phases(ms: Mission, pl: Plan) -> list[PhaseFactory]:
         if unlimited:  # Control III: constant acceleration, L = L_f (Eqs. 16-18)
             a = pl.final_spin_accel
             hub = HubProfile(w1, a, wf)
-            return Phase("final_spin", hub, _hold(lf), ("time", (wf - w1) / a),
+            return Phase("final_spin", hub, _hold(lf), ("rate", wf),
                          lambda tau, s: laws.control_iii_angle(r, lf, a, hub.rate(tau)))
 
         def angle(tau, s):  # Eq. 16 at the Eq. 44 acceleration of the moment
@@ -268,7 +266,7 @@ class MissionController:
         if self._phase is None:
             self._advance(t, s)
         lf = self.mission.final_length
-        while self._phase.done(t - self._start, s, lf):
+        while self._phase.done(s, lf):
             self._advance(t, s)
         return self._phase, t - self._start
 

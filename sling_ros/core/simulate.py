@@ -210,7 +210,7 @@ def simulate_continuous(ms: Mission, extend: float = 0.0, rtol: float = 1e-10,
             ph = hold_phase(ms, s.length)
         transitions.append((ph.name, t))
         index += 1
-        if ph.done(0.0, s, lf) and ph.name != COMPLETE:
+        if ph.done(s, lf) and ph.name != COMPLETE:
             continue
         rhs, evaluate = _continuous_rhs(params, ph, t)
         reeling = evaluate(t, y)[0]  # an ideal winch steps to the phase's rate: book the impulse
@@ -223,8 +223,7 @@ def simulate_continuous(ms: Mission, extend: float = 0.0, rtol: float = 1e-10,
         else:
             t_end = t_limit
             target = {"length": lambda tt, yy: yy[4] - value + LENGTH_TOL * lf,
-                      "rate": lambda tt, yy: yy[1] - value * (1.0 - RATE_TOL),
-                      "time": lambda tt, yy, t0=t: (tt - t0) - value}[kind]
+                      "rate": lambda tt, yy: yy[1] - value * (1.0 - RATE_TOL)}[kind]
             target.terminal, target.direction = True, 1
             events = [target]
         if t_end > t:
