@@ -7,7 +7,7 @@ hub_inertia: 2.5e8          # kg m^2 (= m r^2; see ERRATA.md)
 final_length: 20000.0       # m
 final_rate: 0.05            # rad/s
 deploy_start_rate: 0.025    # rad/s
-control_period: 10.0        # s
+control_period: 5.0         # s
 power_limit: 5000.0         # W
 deploy_law: scheduled
 initial_length: 1.0         # m

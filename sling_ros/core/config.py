@@ -165,6 +165,17 @@ def final_spin_accel_bound(r: float, length: float, rate: float) -> float:
     return (r / length) * rate**2 / math.sqrt(1.0 - (r / length) ** 2)
 
 
+def hub_swing_frequency(m: float, r: float, hub_inertia: float, length: float, rate: float
+                        ) -> float:
+    """Angular frequency (rad/s) of the hub swinging against the tether.
+
+    Linearised about the radial equilibrium at hub rate w, the tension
+    m w^2 (L + r) pulls the rim: omega^2 = w^2 (r/L) (1 + m (L + r)^2 / I_hub).
+    A light hub makes it fast (period ~20 s at the paper's final state).
+    """
+    return rate * math.sqrt(r / length * (1.0 + m * (length + r) ** 2 / hub_inertia))
+
+
 def mission_from_dict(values: Mapping[str, Any]) -> Mission:
     """Validate a mapping of schema keys and return the resolved Mission."""
     if not isinstance(values, Mapping):
@@ -226,6 +237,14 @@ def _resolve_and_cross_check(v: dict[str, Any]) -> None:
         raise ConfigError(f"beta = {_fmt(v['beta'])}: the modified angle profile (Eq. 30) applies to "
                           "unlimited-power scenarios A and B only; allowed range there [0, 1), "
                           "here 0")
+
+    # A held hub torque must still speed the hub up by the end of its period: beyond
+    # half a swing of the hub against the tether the response reverses sign.
+    limit = math.pi / hub_swing_frequency(v["payload_mass"], r, v["hub_inertia"], lf, wf)
+    if v["control_period"] >= limit:
+        raise ConfigError(f"control_period = {_fmt(v['control_period'])}: must be below half the "
+                          f"period of the hub's swing against the tether at the final state, "
+                          f"(0, {limit:.4g}) s")
 
     bound = final_spin_accel_bound(r, lf, we)
     if v["final_spin_accel"] is None:

@@ -126,6 +126,25 @@ def constrained_control_ii_alpha(ms: Mission) -> float:
     return brentq(miss, lo, hi, xtol=1e-15, rtol=1e-12)
 
 
+ABSORB_FRACTION = 0.1  # of final_length, over which the tether may fall short of P
+
+
+def _check_power_is_absorbed(ms: Mission) -> None:
+    """Control I at constant power needs a tether that can absorb P (Eq. 38):
+    P <= m r w^3 (L sin(phi) + r sin(phi) cos(phi)), at best m r w^3 (L + r/2).
+    Until L reaches P / (m r w^3) - r/2 the surplus spins the hub up instead; if
+    that takes more than a tenth of the tether, the plan (and Eqs. 39-47) is void."""
+    m, r, w = ms.payload_mass, ms.hub_radius, ms.deploy_start_rate
+    needed = ms.power_limit / (m * r * w ** 3) - 0.5 * r
+    if needed > ABSORB_FRACTION * ms.final_length:
+        raise InfeasibleError(
+            f"power_limit = {ms.power_limit:g} W at deploy_start_rate = {w:g} rad/s: the tether "
+            f"absorbs that power (Eq. 38) only beyond L = {needed:.4g} m, more than "
+            f"{ABSORB_FRACTION:g} of final_length = {ms.final_length:g} m; raise deploy_start_rate "
+            f"to at least {(ms.power_limit / (m * r * (ABSORB_FRACTION * ms.final_length + 0.5 * r))) ** (1 / 3):.4g} "
+            "rad/s or lower power_limit")
+
+
 def plan(ms: Mission) -> Plan:
     """Analytic (or, for constrained Control II, numerically integrated) mission plan."""
     m, r, lf = ms.payload_mass, ms.hub_radius, ms.final_length
@@ -148,6 +167,7 @@ def plan(ms: Mission) -> Plan:
         t_fs = (wf - w1) / fs_accel
     else:
         if ms.scenario in ("A", "B"):
+            _check_power_is_absorbed(ms)
             t_dep = laws.control_i_power_time(power, m, r, w0, lf)  # Eq. 47 at w0
         else:
             alpha = constrained_control_ii_alpha(ms)

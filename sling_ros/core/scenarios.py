@@ -9,17 +9,18 @@ closed-loop run) and, in continuous time, the solve_ivp reference run.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Callable, NamedTuple
 
 from . import laws
 from .config import Mission
-from .model import PlantParams, SlingState, hub_torque_for, kinetic_energy
+from .model import Plant, PlantParams, SlingState, hub_torque_for, kinetic_energy
 from .planner import Plan, control_i_deployment_time, plan
 
 COMPLETE = "complete"  # the phase name once every phase has ended (holding final rate and length)
-LENGTH_TOL = 1e-6  # deployment ends within this fraction of final_length
+LENGTH_TOL = 1e-9  # deployment ends within this fraction of final_length
 RATE_TOL = 1e-6  # a power-limited spin ends within this fraction of its target rate
 
 
@@ -68,15 +69,19 @@ class Phase:
     name: str
     hub: HubProfile | HubPower
     winch: WinchSchedule | WinchFeedback
-    end: tuple[str, float]  # ("length", L_f) | ("rate", w) | ("never", 0)
+    # ("length", L_f) | ("rate", w) | ("time", s into the phase) | ("never", 0); a
+    # prescribed hub profile ends on its schedule, a power-limited spin on the rate.
+    end: tuple[str, float]
     nominal_angle: Callable[[float, SlingState], float]  # reference phi for plots (rad)
 
-    def done(self, s: SlingState, final_length: float) -> bool:
+    def done(self, tau: float, s: SlingState, final_length: float) -> bool:
         kind, value = self.end
         if kind == "length":
             return s.length >= value - LENGTH_TOL * final_length
         if kind == "rate":
             return s.theta_dot >= value * (1.0 - RATE_TOL)
+        if kind == "time":
+            return tau >= value * (1.0 - 1e-12)
         return False
 
 
@@ -141,7 +146,7 @@ def build_phases(ms: Mission, pl: Plan) -> list[PhaseFactory]:
                          WinchSchedule(length, lambda tau: laws.control_ii_length(
                              r, w0, alpha, phi_d, l0, tau)[1]),
                          ("length", lf), lambda tau, s: phi_d)
-        hub = HubPower(power)
+        hub = HubPower(power, wf)  # never past the final rate, whatever the tether absorbs
         if ms.scenario in ("A", "B"):  # constrained Control I
             def angle(tau, s):
                 return laws.control_i_power_angle(power, m, r, w0, s.length)
@@ -168,7 +173,7 @@ def build_phases(ms: Mission, pl: Plan) -> list[PhaseFactory]:
         if unlimited:  # Control III: constant acceleration, L = L_f (Eqs. 16-18)
             a = pl.final_spin_accel
             hub = HubProfile(w1, a, wf)
-            return Phase("final_spin", hub, _hold(lf), ("rate", wf),
+            return Phase("final_spin", hub, _hold(lf), ("time", (wf - w1) / a),
                          lambda tau, s: laws.control_iii_angle(r, lf, a, hub.rate(tau)))
 
         def angle(tau, s):  # Eq. 16 at the Eq. 44 acceleration of the moment
@@ -210,7 +215,8 @@ def initial_conditions(ms: Mission, pl: Plan | None = None) -> InitialConditions
         return InitialConditions(0.0, SlingState(0.0, 0.0, 0.0, 0.0, l0, 0.0), 0.0)
     rest = SlingState(0.0, w0, 0.0, 0.0, l0, 0.0)
     first = build_phases(ms, pl)[1](0.0, rest)
-    s0 = rest._replace(phi=first.nominal_angle(0.0, rest))
+    # Eq. 39/42 is a small-angle law: on a short tether it can exceed 90 deg; saturate.
+    s0 = rest._replace(phi=min(first.nominal_angle(0.0, rest), laws.HALF_PI))
     ke = kinetic_energy(params, s0)
     t0 = 0.0 if ms.unlimited_power else ke / ms.power_limit
     return InitialConditions(t0, s0, ke)
@@ -237,6 +243,10 @@ class MissionController:
         self.mission = ms
         self.plan = pl or plan(ms)
         self.params = PlantParams.from_mission(ms)
+        # The model the controller predicts with: the sling without actuator
+        # limits, except the winch's acceleration limit, which shapes L(t).
+        self._ideal = dataclasses.replace(self.params, power_limit=math.inf,
+                                          torque_limit=math.inf, winch_rate_limit=math.inf)
         self.dt = ms.control_period
         self._factories = build_phases(ms, self.plan)
         self._index = -1
@@ -266,7 +276,7 @@ class MissionController:
         if self._phase is None:
             self._advance(t, s)
         lf = self.mission.final_length
-        while self._phase.done(s, lf):
+        while self._phase.done(t - self._start, s, lf):
             self._advance(t, s)
         return self._phase, t - self._start
 
@@ -282,11 +292,39 @@ class MissionController:
         u = min(u, gap / dt)
         if math.isfinite(p.winch_accel_limit):  # brake in time to stop at final_length
             u = min(u, math.sqrt(2.0 * p.winch_accel_limit * max(gap, 0.0)))
-        reeling = s._replace(length_rate=u) if math.isinf(p.winch_accel_limit) else s
         if isinstance(ph.hub, HubProfile):
-            torque = hub_torque_for(p, reeling, (ph.hub.rate(tau + dt) - s.theta_dot) / dt)
+            torque = self._torque_reaching(s, u, ph.hub.rate(tau + dt))
         else:
             torque = laws.power_torque(ph.hub.power, s.theta_dot)
-            if math.isfinite(ph.hub.cap):  # land on the target rate instead of passing it
-                torque = min(torque, hub_torque_for(p, reeling, (ph.hub.cap - s.theta_dot) / dt))
+            if self._may_pass(s, torque, ph.hub.cap):  # land on the cap instead of passing it
+                torque = min(torque, self._torque_reaching(s, u, ph.hub.cap))
         return Command(torque, u, ph.name, ph.nominal_angle(tau, s))
+
+    def _torque_reaching(self, s: SlingState, winch_rate: float, target_rate: float) -> float:
+        """Inverse dynamics over one control period: the held torque after which the
+        hub turns at `target_rate` (deadbeat rate feedback).
+
+        The instantaneous inverse dynamics (`hub_torque_for`) is not enough: a light
+        hub swings against the tether within a period, so the torque is found on
+        the model's own step, which is affine in the torque to first order (one
+        secant from the instantaneous guess).
+        """
+        p, dt = self._ideal, self.dt
+        guess = hub_torque_for(p, s._replace(length_rate=winch_rate),
+                               (target_rate - s.theta_dot) / dt)
+        probe = 1e-3 * abs(guess) + p.hub_inertia * abs(s.theta_dot) * 1e-6 / dt + 1e-12
+        reached = [self._predict(s, torque, winch_rate) for torque in (guess, guess + probe)]
+        slope = (reached[1] - reached[0]) / probe
+        if not slope > 0.0:  # cannot happen below the period limit the mission config enforces
+            return guess
+        return guess + (target_rate - reached[0]) / slope
+
+    def _may_pass(self, s: SlingState, torque: float, cap: float) -> bool:
+        """Could `torque` held for a period take the hub past `cap`? (Cheap test: the
+        light hub alone would be accelerated, as in the first instants of a step.)"""
+        return s.theta_dot + 2.0 * self.dt * torque / self._ideal.hub_inertia >= cap
+
+    def _predict(self, s: SlingState, torque: float, winch_rate: float) -> float:
+        model = Plant(self._ideal, s)
+        model.step(self.dt, torque, winch_rate)
+        return model.state.theta_dot

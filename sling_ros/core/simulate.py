@@ -70,7 +70,7 @@ def simulate(ms: Mission, extend: float = 0.0, progress: Progress | None = None,
                      PHASE_NAMES.index(cmd.phase)))
         if ctrl.complete and stop_at == math.inf:
             stop_at = t + extend
-        if t >= stop_at - 1e-9 * dt or t > t_limit:
+        if t >= stop_at - 1e-9 * dt or (stop_at == math.inf and t > t_limit):
             break
         if progress and k % progress_every == 0:
             progress(t, cmd.phase)
@@ -160,7 +160,10 @@ def _continuous_rhs(params: PlantParams, ph: Phase, t_start: float):
 
     def length_accel(tau, s):
         if isinstance(ph.winch, WinchSchedule):
-            return (winch_rate(tau + h_fd, s) - winch_rate(tau - h_fd, s)) / (2 * h_fd)
+            # one-sided, from inside the phase: a schedule may end (kink) at the phase end
+            if tau < h_fd:
+                return (winch_rate(tau + h_fd, s) - winch_rate(tau, s)) / h_fd
+            return (winch_rate(tau, s) - winch_rate(tau - h_fd, s)) / h_fd
 
         def diff(lacc):
             _, xd = rates(tau, s, lacc)
@@ -210,7 +213,7 @@ def simulate_continuous(ms: Mission, extend: float = 0.0, rtol: float = 1e-10,
             ph = hold_phase(ms, s.length)
         transitions.append((ph.name, t))
         index += 1
-        if ph.done(s, lf) and ph.name != COMPLETE:
+        if ph.done(0.0, s, lf) and ph.name != COMPLETE:
             continue
         rhs, evaluate = _continuous_rhs(params, ph, t)
         reeling = evaluate(t, y)[0]  # an ideal winch steps to the phase's rate: book the impulse
@@ -223,7 +226,8 @@ def simulate_continuous(ms: Mission, extend: float = 0.0, rtol: float = 1e-10,
         else:
             t_end = t_limit
             target = {"length": lambda tt, yy: yy[4] - value + LENGTH_TOL * lf,
-                      "rate": lambda tt, yy: yy[1] - value * (1.0 - RATE_TOL)}[kind]
+                      "rate": lambda tt, yy: yy[1] - value * (1.0 - RATE_TOL),
+                      "time": lambda tt, yy, t0=t: tt - t0 - value}[kind]
             target.terminal, target.direction = True, 1
             events = [target]
         if t_end > t:

@@ -107,7 +107,9 @@ T_ERRATA = (I * wd ** 2 / 2 + m / 2 * (r ** 2 * wd ** 2 + Ld ** 2 + L ** 2 * rel
                                          + 2 * r * L * wd * rel * sp.cos(ph)
                                          - 2 * r * Ld * wd * sp.sin(ph)))
 # printed Eq. 34: L_dot instead of L in the cosine term
-T_PRINTED_34 = T_ERRATA.subs(L * wd * rel * sp.cos(ph), Ld * wd * rel * sp.cos(ph))
+T_PRINTED_34 = (I * wd ** 2 / 2 + m / 2 * (r ** 2 * wd ** 2 + Ld ** 2 + L ** 2 * rel ** 2
+                                             + 2 * r * Ld * wd * rel * sp.cos(ph)
+                                             - 2 * r * Ld * wd * sp.sin(ph)))
 
 EQ36A_LHS = phdd - (1 + r / L * sp.cos(ph)) * thdd
 EQ36A_RHS = 2 * Ld / L * rel - r / L * wd ** 2 * sp.sin(ph)
@@ -256,6 +258,7 @@ def test_hub_torque_for_is_the_inverse_dynamics(samples):
     assert_close(got, want, scale, "hub_torque_for() vs derived inverse dynamics")
 
     # round trips: accelerations(hub_torque_for(a)) == a and hub_torque_for(accelerations(tau)) == tau
+    phdd_want = lam(args, d.phdd_of_thdd)(*vals)
     acc_scale = lam(args, magnitude(d.phdd_of_thdd))(*vals)
     for i in range(N_SAMPLES):
         pp, st = _plant(s, i)
@@ -264,7 +267,7 @@ def test_hub_torque_for_is_the_inverse_dynamics(samples):
         # theta_ddot = (torque + ...)/I_eff: rounding is relative to the torque's terms
         i_eff = pp.hub_inertia + pp.payload_mass * pp.hub_radius ** 2 * math.sin(st.phi) ** 2
         assert_close(a_th, s.thdd[i], scale[i] / i_eff, f"round trip theta_ddot, sample {i}")
-        assert_close(a_ph, lam(args, d.phdd_of_thdd)(*(v[i] for v in vals)),
+        assert_close(a_ph, phdd_want[i],
                      acc_scale[i] + scale[i] / i_eff * (1 + pp.hub_radius / st.length),
                      f"round trip phi_ddot, sample {i}")
         back = hub_torque_for(pp, st, accelerations(pp, st, float(s.tau[i]), float(s.Ldd[i]))[0],
@@ -313,8 +316,8 @@ def test_eq3_is_the_phi_equation(samples):
 
     # the implementation with the hub prescribed (torque by inverse dynamics) follows Eq. 3
     s = samples
-    args = STATE + (thdd,)
-    vals = s.state_args + (s.thdd,)
+    args = STATE + (thdd, Ldd)
+    vals = s.state_args + (s.thdd, s.Ldd)
     want = lam(args, EQ3_PHIDD)(*vals)
     scale = lam(args, magnitude(EQ3_PHIDD))(*vals)
     got = []
@@ -323,7 +326,7 @@ def test_eq3_is_the_phi_equation(samples):
         torque = hub_torque_for(pp, st, float(s.thdd[i]), float(s.Ldd[i]))
         got.append(accelerations(pp, st, torque, float(s.Ldd[i]))[1])
     # the torque round trip adds rounding of the size of theta_ddot's terms times (1 + r/L)
-    tscale = lam(STATE + (thdd, Ldd), magnitude(derive().tau_of_thdd))(*vals, s.Ldd)
+    tscale = lam(args, magnitude(d.tau_of_thdd))(*vals)
     i_eff = s.I + s.m * s.r ** 2 * np.sin(s.ph) ** 2
     assert_close(got, want, scale + tscale / i_eff * (1 + s.r / s.L), "Eq. 3 vs accelerations()")
 
