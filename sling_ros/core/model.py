@@ -19,7 +19,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from .config import Mission
+from .config import Mission, hub_swing_frequency
 from .errors import CommandError
 
 # RK4 sub-step size, in radians of the fastest oscillation (see `_rate_scale`).
@@ -273,16 +273,9 @@ class Plant:
 
 
 def _rate_scale(y: list[float], params: PlantParams) -> float:
-    """An upper estimate (1/s) of the fastest motion the sub-steps must resolve.
-
-    Linearised about the radial equilibrium, the tether swings at
-    |theta_dot| sqrt(r/L) and, because the tension T = m theta_dot^2 (L + r) acts on
-    the rim, the hub swings against it: together
-    omega^2 = theta_dot^2 (r/L) (1 + m (L + r)^2 / I_hub).
-    With a light hub that second mode dominates (period ~20 s at the paper's final
-    state). The tether's own swing and the reel-out add |phi_dot| and 2 |L_dot| / L.
-    """
+    """An upper estimate (1/s) of the fastest motion the sub-steps must resolve:
+    the tether's libration and the hub's swing against it (`hub_swing_frequency`),
+    plus the tether's own swing and the reel-out, |phi_dot| and 2 |L_dot| / L."""
     wd, phd, L, Ld = abs(y[1]), abs(y[3]), y[4], abs(y[5])
-    r, m = params.hub_radius, params.payload_mass
-    return (wd * math.sqrt(r / L * (1.0 + m * (L + r) ** 2 / params.hub_inertia))
+    return (hub_swing_frequency(params.payload_mass, params.hub_radius, params.hub_inertia, L, wd)
             + phd + 2.0 * Ld / L)

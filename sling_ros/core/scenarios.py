@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Callable, NamedTuple
 
 from . import laws
-from .config import Mission
+from .config import Mission, hub_swing_frequency
 from .model import Plant, PlantParams, SlingState, hub_torque_for, kinetic_energy
 from .planner import Plan, control_i_deployment_time, plan
 
@@ -146,7 +146,7 @@ def build_phases(ms: Mission, pl: Plan) -> list[PhaseFactory]:
                          WinchSchedule(length, lambda tau: laws.control_ii_length(
                              r, w0, alpha, phi_d, l0, tau)[1]),
                          ("length", lf), lambda tau, s: phi_d)
-        hub = HubPower(power, wf)  # never past the final rate, whatever the tether absorbs
+        hub = HubPower(power)
         if ms.scenario in ("A", "B"):  # constrained Control I
             def angle(tau, s):
                 return laws.control_i_power_angle(power, m, r, w0, s.length)
@@ -320,9 +320,14 @@ class MissionController:
         return guess + (target_rate - reached[0]) / slope
 
     def _may_pass(self, s: SlingState, torque: float, cap: float) -> bool:
-        """Could `torque` held for a period take the hub past `cap`? (Cheap test: the
-        light hub alone would be accelerated, as in the first instants of a step.)"""
-        return s.theta_dot + 2.0 * self.dt * torque / self._ideal.hub_inertia >= cap
+        """Could `torque` held for a period take the hub past `cap`? A cheap bound:
+        the whole sling's spin-up over the period plus the light hub's swing
+        against the tether, tau / (I_hub omega)."""
+        m, r, inertia = self._ideal.payload_mass, self._ideal.hub_radius, self._ideal.hub_inertia
+        whole = laws.system_inertia(inertia, m, r, s.length, s.phi)
+        swing = hub_swing_frequency(m, r, inertia, s.length, max(s.theta_dot, 1e-12))
+        reach = self.dt * torque / whole + torque / (inertia * swing)
+        return s.theta_dot + min(reach, self.dt * torque / inertia) >= cap
 
     def _predict(self, s: SlingState, torque: float, winch_rate: float) -> float:
         model = Plant(self._ideal, s)

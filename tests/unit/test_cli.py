@@ -1,0 +1,80 @@
+"""`sling plan` and `sling simulate` as a user runs them: the installed console script."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import CONFIG
+
+SLING = str(Path(sys.executable).parent / "sling")
+SIMULATE_KEYS = {"scenario", "control_period_s", "mission_time_s", "phases", "peak_tension_N",
+                 "peak_tension_time_s", "nominal_tension_N", "final_kinetic_energy_J",
+                 "input_energy_J", "tether_braking_energy_J"}
+
+
+def sling(*args, check=True):
+    out = subprocess.run([SLING, *args], capture_output=True, text=True, timeout=120)
+    if check:
+        assert out.returncode == 0, out.stderr
+    return out
+
+
+def test_plan_json():
+    out = json.loads(sling("plan", "--config", str(CONFIG / "paper_fig6.yaml"), "--json").stdout)
+    assert out["scenario"] == "B" and out["control_period_s"] == 5.0
+    assert [p["name"] for p in out["phases"]] == ["initial_spin", "deployment", "final_spin"]
+    assert out["mission_time_s"] == pytest.approx(sum(p["duration_s"] for p in out["phases"]))
+
+
+def test_plan_table_and_overrides():
+    out = sling("plan", "--config", str(CONFIG / "paper_fig4.yaml"), "--set", "beta=0.3").stdout
+    assert "deployment" in out and "transition_time_s" in out and "480" in out  # 2 beta L_f/(r w)
+
+
+def test_simulate_json_csv_and_plot(tmp_path):
+    png, csv = tmp_path / "fig.png", tmp_path / "run.csv"
+    out = sling("simulate", "--config", str(CONFIG / "paper_fig2.yaml"), "--json", "--extend",
+                "1000", "--plot", str(png), "--csv", str(csv)).stdout
+    summary = json.loads(out)
+    assert SIMULATE_KEYS <= summary.keys()
+    assert summary["mission_time_s"] == pytest.approx(1600.0)
+    assert summary["run_end_s"] == pytest.approx(2600.0)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20000
+    lines = csv.read_text().splitlines()
+    assert lines[0].startswith("t,theta,theta_dot") and len(lines) == 2602
+    assert lines[-1].endswith(",complete")
+
+
+def test_simulate_table():
+    out = sling("simulate", "--config", str(CONFIG / "lab_tabletop.yaml")).stdout
+    for word in ("initial_spin", "deployment", "final_spin", "peak tension", "mission time"):
+        assert word in out
+
+
+def test_simulate_continuous():
+    out = json.loads(sling("simulate", "--config", str(CONFIG / "paper_fig4.yaml"),
+                           "--continuous", "--json").stdout)
+    assert out["method"] == "continuous"
+    # Eq. 33: 1965.3 s from L = 0; the run starts from L0 = 1 m, 0.08 s ahead
+    assert out["mission_time_s"] == pytest.approx(1965.3 - 0.08, abs=0.05)
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--set", "beta=1.5"], ["beta = 1.5", "[0, 1)"]),
+    (["--set", "nonsense=1"], ["unknown key 'nonsense'"]),
+    (["--set", "payload_mass"], ["expected key=value"]),
+    (["--set", "payload_mass=.nan"], ["payload_mass = nan"]),
+    (["--extend", "-5"], ["--extend -5.0"]),
+])
+def test_bad_input_fails_with_a_clear_message(args, words):
+    out = sling("simulate", "--config", str(CONFIG / "paper_fig4.yaml"), *args, check=False)
+    assert out.returncode == 2 and out.stdout == ""
+    for w in words:
+        assert w in out.stderr, out.stderr
+
+
+def test_missing_config_file(tmp_path):
+    out = sling("plan", "--config", str(tmp_path / "none.yaml"), check=False)
+    assert out.returncode == 2 and "does not exist" in out.stderr
