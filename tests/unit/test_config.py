@@ -133,3 +133,14 @@ def test_overrides():
 def test_every_key_has_unit_description_and_range():
     for p in PARAMS.values():
         assert p.description and p.range_text()
+
+
+def test_msg_docs_lists_exactly_the_schema():
+    text = (CONFIG.parent / "msg_docs" / "mission_parameters.md").read_text()
+    rows = [line.split("|")[1:-1] for line in text.splitlines() if line.startswith("| `")]
+    documented = {cells[0].strip().strip("`"): [c.strip() for c in cells] for cells in rows}
+    assert set(documented) == set(PARAMS)
+    for name, cells in documented.items():
+        p = PARAMS[name]
+        assert cells[1] == (p.unit or "—") and cells[3] == p.range_text(), name
+        assert cells[4] == p.description, name
