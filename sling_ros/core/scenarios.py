@@ -20,6 +20,7 @@ from .model import Plant, PlantParams, SlingState, hub_torque_for, kinetic_energ
 from .planner import Plan, control_i_deployment_time, plan
 
 COMPLETE = "complete"  # the phase name once every phase has ended (holding final rate and length)
+ABORTED = "aborted"  # the phase name after an abort: winch stopped, hub torque zero, for good
 LENGTH_TOL = 1e-9  # deployment ends within this fraction of final_length
 RATE_TOL = 1e-6  # a power-limited spin ends within this fraction of its target rate
 
@@ -252,6 +253,7 @@ class MissionController:
         self._index = -1
         self._phase: Phase | None = None
         self._start = 0.0
+        self._held_since: float | None = None
         self.transitions: list[tuple[str, float]] = []  # (phase name, start time)
 
     @property
@@ -261,6 +263,32 @@ class MissionController:
     @property
     def complete(self) -> bool:
         return self._phase is not None and self._phase.name == COMPLETE
+
+    @property
+    def held(self) -> bool:
+        return self._held_since is not None
+
+    @property
+    def aborted(self) -> bool:
+        return self.phase == ABORTED
+
+    def hold(self, t: float) -> None:
+        """Stop the winch and the hub motor; the schedule's clock stops with them."""
+        if self._held_since is None and not self.aborted:
+            self._held_since = t
+
+    def resume(self, t: float) -> None:
+        """Continue the schedule where the hold stopped it."""
+        if self._held_since is not None:
+            self._start += t - self._held_since
+            self._held_since = None
+
+    def abort(self, t: float) -> None:
+        """End the mission: winch stopped and hub torque zero from now on."""
+        if not self.aborted:
+            self._held_since = None
+            self._phase = Phase(ABORTED, HubPower(0.0), _hold(0.0), ("never", 0.0), _zero)
+            self.transitions.append((ABORTED, t))
 
     def _advance(self, t: float, s: SlingState) -> None:
         self._index += 1
@@ -281,6 +309,8 @@ class MissionController:
         return self._phase, t - self._start
 
     def command(self, t: float, s: SlingState) -> Command:
+        if self.held or self.aborted:
+            return Command(0.0, 0.0, self.phase, 0.0)
         ph, tau = self.current_phase(t, s)
         dt, lf, p = self.dt, self.mission.final_length, self.params
         # Winch first: the hub's inverse dynamics depend on the rate it will reel at.

@@ -45,6 +45,16 @@ class Run:
     transitions: list = field(default_factory=list)
 
 
+def sample_time(t0: float, k: int, dt: float) -> float:
+    """Sim time of control step k, on the nanosecond grid of ROS stamps, so that a
+    ROS run and the offline run evaluate the laws at the very same times."""
+    return nanoseconds(t0 + k * dt) / 1e9
+
+
+def nanoseconds(t: float) -> int:
+    return round(t * 1e9)
+
+
 def _timeout_after(pl: Plan, dt: float) -> float:
     """Stop a run that has not completed by then (the schedule failed to end)."""
     return 3.0 * pl.mission_time + 100.0 * dt
@@ -62,7 +72,7 @@ def simulate(ms: Mission, extend: float = 0.0, progress: Progress | None = None,
     stop_at = math.inf
     k = 0
     while True:
-        t = ic.time + k * dt
+        t = sample_time(ic.time, k, dt)
         meas = plant.measure()
         cmd = ctrl.command(t, meas.state)
         rows.append((t, *meas.state, meas.tension, meas.torque, meas.power, meas.kinetic_energy,

@@ -1,0 +1,91 @@
+"""Supervision from measured state: phase tracking, tension monitor, measured ledger;
+and the controller's hold / resume / abort."""
+import math
+
+import numpy as np
+import pytest
+
+from sling_ros.core.model import Plant, PlantParams, SlingState
+from sling_ros.core.scenarios import ABORTED, COMPLETE, MissionController, initial_conditions
+from sling_ros.core.simulate import sample_time
+from sling_ros.core.supervision import MeasuredRun, PhaseTracker, TensionLimits, TensionMonitor
+from tests.conftest import closed_loop, mission
+
+
+def replay(name, **changes):
+    """Feed an offline run's samples to the supervision objects, as the node will."""
+    run = closed_loop(name, **changes)
+    s = run.series
+    tracker, measured = PhaseTracker(run.mission), MeasuredRun(run.mission)
+    for k in range(len(s["t"])):
+        st = SlingState(*(s[c][k] for c in ("theta", "theta_dot", "phi", "phi_dot", "length",
+                                            "length_rate")))
+        tracker.update(s["t"][k], st)
+        measured.add(s["t"][k], st, s["torque"][k], s["tension"][k])
+    return run, tracker, measured
+
+
+@pytest.mark.parametrize("name", ["paper_fig4", "paper_fig6", "lab_tabletop"])
+def test_tracker_and_measured_summary_equal_the_run(name):
+    run, tracker, measured = replay(name)
+    got = measured.summary(tracker.transitions)
+    want = run.summary
+    assert [p["name"] for p in got["phases"]] == [p["name"] for p in want["phases"]]
+    dt = run.mission.control_period
+    for a, b in zip(got["phases"], want["phases"]):
+        assert a["start_s"] == pytest.approx(b["start_s"], abs=dt)
+        assert a["duration_s"] == pytest.approx(b["duration_s"], abs=dt)
+    assert got["mission_time_s"] == pytest.approx(want["mission_time_s"], abs=dt)
+    assert got["peak_tension_N"] == want["peak_tension_N"]
+    # measured ledger vs the plant's integrated one: equal to the plant's ledger closure
+    scale = want["input_energy_J"]
+    for key in ("final_kinetic_energy_J", "input_energy_J", "tether_braking_energy_J"):
+        assert got[key] == pytest.approx(want[key], abs=1e-6 * scale), key
+
+
+def test_tension_monitor_filters_and_latches():
+    mon = TensionMonitor(TensionLimits(warn=50.0, trip=80.0, filter_time=1.0))
+    assert mon.update(0.0, 10.0) == "ok"
+    assert mon.update(0.1, 500.0) == "warn"  # one spike: filtered to ~57, no trip
+    assert mon.filtered == pytest.approx(10 + (1 - math.exp(-0.1)) * 490)
+    for k in range(2, 20):
+        mon.update(0.1 * k, 10.0)
+    assert mon.level == "ok"
+    for k in range(20, 80):
+        level = mon.update(0.1 * k, 100.0)
+    assert level == "trip"
+    mon.update(9.0, 0.0)
+    assert mon.level == "trip"  # latched
+    mon.reset()
+    assert mon.update(9.1, 0.0) == "ok"
+    assert mon.update(9.2, math.nan) == "ok"  # a NaN sample is ignored
+    with pytest.raises(ValueError, match="trip"):
+        TensionLimits(trip=math.nan)
+
+
+def test_hold_resume_continues_the_schedule_and_abort_stops():
+    ms = mission("paper_fig4")
+    ic = initial_conditions(ms)
+    plant, ctrl = Plant(PlantParams.from_mission(ms), ic.state, ic.input_energy), MissionController(ms)
+    dt, k = ms.control_period, 0
+    length_before = None
+    while True:
+        t = sample_time(ic.time, k, dt)
+        if k == 500:
+            ctrl.hold(t)
+            length_before = plant.state.length
+        if k == 800:
+            assert plant.state.length == length_before  # winch stopped
+            ctrl.resume(t)
+        cmd = ctrl.command(t, plant.state)
+        if 500 <= k < 800:
+            assert (cmd.torque, cmd.winch_rate) == (0.0, 0.0) and cmd.phase == "deployment"
+        if ctrl.complete:
+            break
+        plant.step(dt, cmd.torque, cmd.winch_rate)
+        k += 1
+    deployment = dict(ctrl.transitions)
+    assert deployment[COMPLETE] - deployment["deployment"] == pytest.approx(1966.0 + 300.0)
+    ctrl.abort(t)
+    cmd = ctrl.command(t + dt, plant.state)
+    assert ctrl.aborted and cmd.phase == ABORTED and (cmd.torque, cmd.winch_rate) == (0.0, 0.0)
