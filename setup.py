@@ -5,10 +5,14 @@ sling_ros/nodes.py and is read back for the console scripts.
 """
 from pathlib import Path
 
+import sys
+
 from setuptools import find_packages, setup
 
 PACKAGE = "sling_ros"
 ROOT = Path(__file__).parent
+sys.path.insert(0, str(ROOT))
+from sling_ros.nodes import NODES  # noqa: E402  (the node list, without rclpy)
 
 
 def data_files():
@@ -44,9 +48,8 @@ setup(
         "test": ["pytest==9.2.0", "pytest-timeout==2.4.0", "sympy==1.14.0"],
     },
     entry_points={
-        "console_scripts": [
-            "sling = sling_ros.cli.main:main",
-        ],
+        "console_scripts": ["sling = sling_ros.cli.main:main"]
+        + [f"{node.executable} = {node.entry}" for node in NODES],
     },
     zip_safe=True,
 )

@@ -1,8 +1,9 @@
-"""`sling`: plan and simulate missions from a mission file.
+"""`sling`: plan, simulate and run missions from a mission file.
 
     sling plan     --config FILE [--set key=value]... [--json]
     sling simulate --config FILE [--set key=value]... [--json] [--continuous]
                    [--extend SECONDS] [--plot FILE.png] [--csv FILE]
+    sling run      --config FILE [--set key=value]... [--json] [--mode lockstep|realtime]
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from pathlib import Path
 from ..core.config import Mission, load_mission, parse_override
 from ..core.errors import SlingError
 from ..core.planner import plan
-from ..core.simulate import COLUMNS, PHASE_NAMES, Run, simulate, simulate_continuous
+from ..core.simulate import COLUMNS, PHASE_NAMES, Run, jsonable, simulate, simulate_continuous
 
 
 def _mission_args(parser: argparse.ArgumentParser) -> None:
@@ -28,17 +29,6 @@ def _mission_args(parser: argparse.ArgumentParser) -> None:
 
 def load(args) -> Mission:
     return load_mission(args.config, dict(parse_override(s) for s in args.set))
-
-
-def jsonable(value):
-    """JSON has no NaN or infinity: write them as null."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    return value
 
 
 def print_json(obj) -> None:
@@ -178,6 +168,31 @@ def plot_mission_for(run: Run, path, title: str) -> None:
     plot_mission(run.series, run.summary["phases"], path, title)
 
 
+def cmd_run(args) -> int:
+    from .run import run_mission  # rclpy only when the ROS stack is asked for
+    ms = load(args)
+    bar = ProgressBar(plan(ms).mission_time)
+    try:
+        code, result = run_mission(ms, args, bar)
+    finally:
+        bar.close()
+    if args.json:
+        print_json(result)
+    elif "error" in result:
+        print(f"sling run: {result['error']}", file=sys.stderr)
+        for name, log in result.get("node_logs", {}).items():
+            if log.strip():
+                print(f"--- {name} ---\n{log.rstrip()}", file=sys.stderr)
+    else:
+        print(summary_text(result, f"ROS run ({args.mode}, domain {result['ros_domain_id']}): "
+                                   f"scenario {ms.scenario}, {result['steps']} steps, "
+                                   f"outcome {result['outcome']}"))
+        for event in result.get("events", []):
+            print(f"  event at {fmt_time(event['t_s'] if event['t_s'] is not None else math.nan):>14}  "
+                  f"{event['event']}")
+    return code
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sling", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -193,6 +208,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="FILE.png", help="write the paper-style figure")
     p.add_argument("--csv", metavar="FILE", help="write the time series")
     p.set_defaults(func=cmd_simulate)
+    p = sub.add_parser("run", help="run the ROS stack (simulator, controller, supervisor)")
+    _mission_args(p)
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--real-time-factor", type=float, default=1.0, metavar="X",
+                   help="realtime mode: sim seconds per wall second")
+    p.add_argument("--domain", type=int, default=None, metavar="ID",
+                   help="ROS_DOMAIN_ID (default: a free one of 20-100, locked for the run)")
+    p.add_argument("--timeout", type=float, default=3600.0, metavar="SECONDS",
+                   help="wall-clock limit of the mission")
+    p.add_argument("--startup-timeout", type=float, default=30.0, metavar="SECONDS")
+    p.add_argument("--tension-warn", type=float, default=None, metavar="N")
+    p.add_argument("--tension-trip", type=float, default=None, metavar="N")
+    p.add_argument("--tension-filter-time", type=float, default=None, metavar="SECONDS")
+    p.add_argument("--trip-action", choices=("hold", "abort"), default=None)
+    p.set_defaults(func=cmd_run)
     return parser
 
 

@@ -17,66 +17,7 @@ from typing import Any, Mapping
 import yaml
 
 from .errors import ConfigError
-
-INF = math.inf
-REQUIRED = object()  # marker: the key has no default
-
-
-@dataclass(frozen=True)
-class Param:
-    """One configuration key: its type, unit, default and allowed range."""
-
-    name: str
-    unit: str
-    description: str
-    default: Any = REQUIRED
-    kind: type = float
-    low: float = -INF  # bounds of the allowed range
-    high: float = INF
-    low_open: bool = True  # True: the bound itself is excluded
-    high_open: bool = False
-    choices: tuple = ()
-    nullable: bool = False  # None means "derived from the other keys"
-
-    def range_text(self) -> str:
-        if self.choices:
-            return "one of " + ", ".join(map(str, self.choices))
-        lo = "(" if self.low_open else "["
-        hi = ")" if self.high_open else "]"
-        text = f"{lo}{_fmt(self.low)}, {_fmt(self.high)}{hi}"
-        return text + (" or null (derived)" if self.nullable else "")
-
-    def check(self, value: Any) -> Any:
-        """Return the value coerced to the key's type, or raise ConfigError."""
-        if value is None and self.nullable:
-            return None
-        if self.kind is str:
-            if not isinstance(value, str) or value not in self.choices:
-                raise ConfigError(f"{self.name} = {value!r}: must be {self.range_text()}")
-            return value
-        # YAML gives ints for whole numbers; bools are ints in Python and are refused.
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(
-                f"{self.name} = {value!r}: must be a number in {self.range_text()} {self.unit}, "
-                f"not {type(value).__name__}")
-        value = float(value)
-        if math.isnan(value):
-            raise ConfigError(f"{self.name} = nan: must be a number in {self.range_text()} {self.unit}")
-        below = value <= self.low if self.low_open else value < self.low
-        above = value >= self.high if self.high_open else value > self.high
-        if below or above:
-            raise ConfigError(
-                f"{self.name} = {_fmt(value)}: outside the allowed range {self.range_text()} {self.unit}")
-        return value
-
-
-def _fmt(x: float) -> str:
-    if x == INF:
-        return ".inf"
-    if x == -INF:
-        return "-.inf"
-    return f"{x:g}"
-
+from .schema import INF, REQUIRED, Param, fmt
 
 SCENARIOS = ("A", "B", "C", "D")
 DEPLOY_LAWS = ("measured", "scheduled")
@@ -199,27 +140,27 @@ def mission_from_dict(values: Mapping[str, Any]) -> Mission:
 def _resolve_and_cross_check(v: dict[str, Any]) -> None:
     r, lf, wf, sc = v["hub_radius"], v["final_length"], v["final_rate"], v["scenario"]
     if lf <= r:
-        raise ConfigError(f"final_length = {_fmt(lf)}: must exceed hub_radius = {_fmt(r)} m")
+        raise ConfigError(f"final_length = {fmt(lf)}: must exceed hub_radius = {fmt(r)} m")
     if v["initial_length"] is None:
         v["initial_length"] = 1e-4 * lf
     if not v["initial_length"] < lf:
-        raise ConfigError(f"initial_length = {_fmt(v['initial_length'])}: must be in (0, "
-                          f"final_length = {_fmt(lf)}) m")
+        raise ConfigError(f"initial_length = {fmt(v['initial_length'])}: must be in (0, "
+                          f"final_length = {fmt(lf)}) m")
 
     ws = wf if v["deploy_start_rate"] is None else v["deploy_start_rate"]
     we = v["deploy_end_rate"]
     if we is None:
         if sc == "C":
             raise ConfigError("deploy_end_rate is required for scenario C "
-                              f"(in (deploy_start_rate, final_rate) = ({_fmt(ws)}, {_fmt(wf)}) rad/s)")
+                              f"(in (deploy_start_rate, final_rate) = ({fmt(ws)}, {fmt(wf)}) rad/s)")
         we = wf if sc == "D" else ws
     if ws > wf:
-        raise ConfigError(f"deploy_start_rate = {_fmt(ws)}: must not exceed final_rate = {_fmt(wf)} rad/s")
+        raise ConfigError(f"deploy_start_rate = {fmt(ws)}: must not exceed final_rate = {fmt(wf)} rad/s")
     if we > wf:
-        raise ConfigError(f"deploy_end_rate = {_fmt(we)}: must not exceed final_rate = {_fmt(wf)} rad/s")
+        raise ConfigError(f"deploy_end_rate = {fmt(we)}: must not exceed final_rate = {fmt(wf)} rad/s")
     if we < ws:
-        raise ConfigError(f"deploy_end_rate = {_fmt(we)}: must not be below deploy_start_rate "
-                          f"= {_fmt(ws)} rad/s (deployment rates never decrease)")
+        raise ConfigError(f"deploy_end_rate = {fmt(we)}: must not be below deploy_start_rate "
+                          f"= {fmt(ws)} rad/s (deployment rates never decrease)")
     rule = {  # Table 1: what each scenario does with the hub rate
         "A": (ws == wf, "scenario A deploys at final_rate: deploy_start_rate must equal final_rate"),
         "B": (ws == we, "scenario B deploys at a constant rate: deploy_end_rate must equal deploy_start_rate"),
@@ -229,12 +170,12 @@ def _resolve_and_cross_check(v: dict[str, Any]) -> None:
                              "deploy_start_rate < deploy_end_rate = final_rate"),
     }[sc]
     if not rule[0]:
-        raise ConfigError(f"deploy_start_rate = {_fmt(ws)}, deploy_end_rate = {_fmt(we)}, "
-                          f"final_rate = {_fmt(wf)}: {rule[1]}")
+        raise ConfigError(f"deploy_start_rate = {fmt(ws)}, deploy_end_rate = {fmt(we)}, "
+                          f"final_rate = {fmt(wf)}: {rule[1]}")
     v["deploy_start_rate"], v["deploy_end_rate"] = ws, we
 
     if v["beta"] > 0 and (sc in ("C", "D") or not math.isinf(v["power_limit"])):
-        raise ConfigError(f"beta = {_fmt(v['beta'])}: the modified angle profile (Eq. 30) applies to "
+        raise ConfigError(f"beta = {fmt(v['beta'])}: the modified angle profile (Eq. 30) applies to "
                           "unlimited-power scenarios A and B only; allowed range there [0, 1), "
                           "here 0")
 
@@ -242,7 +183,7 @@ def _resolve_and_cross_check(v: dict[str, Any]) -> None:
     # half a swing of the hub against the tether the response reverses sign.
     limit = math.pi / hub_swing_frequency(v["payload_mass"], r, v["hub_inertia"], lf, wf)
     if v["control_period"] >= limit:
-        raise ConfigError(f"control_period = {_fmt(v['control_period'])}: must be below half the "
+        raise ConfigError(f"control_period = {fmt(v['control_period'])}: must be below half the "
                           f"period of the hub's swing against the tether at the final state, "
                           f"(0, {limit:.4g}) s")
 
@@ -250,7 +191,7 @@ def _resolve_and_cross_check(v: dict[str, Any]) -> None:
     if v["final_spin_accel"] is None:
         v["final_spin_accel"] = bound
     elif v["final_spin_accel"] > bound * (1 + 1e-12):
-        raise ConfigError(f"final_spin_accel = {_fmt(v['final_spin_accel'])}: beyond the Eq. 18 bound; "
+        raise ConfigError(f"final_spin_accel = {fmt(v['final_spin_accel'])}: beyond the Eq. 18 bound; "
                           f"allowed range (0, {bound:.6g}] rad/s^2")
 
 

@@ -45,6 +45,17 @@ class Run:
     transitions: list = field(default_factory=list)
 
 
+def jsonable(value):
+    """A summary for JSON, which has no NaN or infinity: those become null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    return value
+
+
 def sample_time(t0: float, k: int, dt: float) -> float:
     """Sim time of control step k, on the nanosecond grid of ROS stamps, so that a
     ROS run and the offline run evaluate the laws at the very same times."""

@@ -1,0 +1,1 @@
+"""The controller node: the scheduled scenario's open-loop laws from the core."""

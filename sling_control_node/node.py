@@ -1,0 +1,81 @@
+"""sling_control_node: one command per state message, from the core's
+MissionController; announces phase changes; obeys the supervisor's mode
+(hold: winch stopped and hub torque zero, the schedule's clock stopped; abort:
+the same, for good). Works with the simulator or with real drivers alike: time
+is the state's stamp, the command answers it with the same stamp.
+"""
+from __future__ import annotations
+
+import sys
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from sling_ros.core.scenarios import MissionController
+from sling_ros.nodes import NODES
+from sling_ros.ros import convert, names, qos
+from sling_ros.ros.params import declare_mission
+from sling_ros.ros.runner import run_node
+
+SPEC = NODES[1]
+
+
+class ControlNode(Node):
+    def __init__(self):
+        super().__init__(SPEC.name)
+        self.mission = declare_mission(self)
+        self.controller = MissionController(self.mission)
+        self.started = False
+        self.mode = names.MODE_RUN
+        self.announced = None
+        self.cmd_pub = self.create_publisher(JointState, names.COMMAND, qos.STREAM)
+        self.phase_pub = self.create_publisher(String, names.PHASE, qos.LATCHED)
+        self.create_subscription(JointState, names.STATE, self.on_state, qos.STREAM)
+        self.create_subscription(String, names.SUPERVISOR_MODE, self.on_mode, qos.LATCHED)
+        self.create_service(Trigger, names.START, self.on_start)
+        self.announce("waiting")
+
+    def announce(self, phase: str) -> None:
+        if phase != self.announced:
+            self.announced = phase
+            self.phase_pub.publish(String(data=phase))
+            self.get_logger().info(f"phase: {phase}")
+
+    def on_start(self, request, response):
+        response.success = not self.started
+        response.message = "mission started" if not self.started else "already started"
+        self.started = True
+        return response
+
+    def on_mode(self, msg: String) -> None:
+        self.mode = msg.data
+
+    def on_state(self, msg: JointState) -> None:
+        if not self.started:
+            return
+        try:
+            t, state, _, _ = convert.state_from_message(msg)
+        except convert.MessageError as exc:
+            self.get_logger().error(f"state ignored, no command sent: {exc}",
+                                    throttle_duration_sec=1.0)
+            return
+        ctrl = self.controller
+        if self.mode == names.MODE_ABORT:
+            ctrl.abort(t)
+        elif self.mode == names.MODE_HOLD:
+            ctrl.hold(t)
+        else:
+            ctrl.resume(t)
+        cmd = ctrl.command(t, state)
+        self.cmd_pub.publish(convert.command_message(msg.header.stamp, cmd.torque, cmd.winch_rate))
+        self.announce(cmd.phase)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(ControlNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

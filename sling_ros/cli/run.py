@@ -1,0 +1,206 @@
+"""`sling run`: the ROS stack as separate processes, one mission, then a summary.
+
+Starts every node of `sling_ros.nodes.NODES` (the executables `ros2 run`
+starts) on a ROS domain of its own, waits until they have found each other,
+starts the mission, shows sim time and phase, prints the supervisor's summary
+and stops every process by its PID.
+"""
+from __future__ import annotations
+
+import fcntl
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+from ..core.errors import SlingError
+from ..core.planner import plan
+from ..core.simulate import jsonable
+from ..nodes import NODES
+
+EXIT_COMPLETE, EXIT_TRIP, EXIT_STARTUP, EXIT_TIMEOUT = 0, 1, 2, 3
+DOMAINS = range(20, 101)  # ROS_DOMAIN_IDs `sling run` picks from when none is given
+STOP_GRACE = 5.0  # s for a node to end on SIGINT before SIGKILL
+
+
+class RunError(SlingError):
+    pass
+
+
+@contextmanager
+def ros_domain(requested: int | None):
+    """A ROS_DOMAIN_ID no other `sling run` on this machine holds (a lock per domain)."""
+    candidates = [requested] if requested is not None else list(DOMAINS)
+    for domain in candidates:
+        path = Path(tempfile.gettempdir()) / f"sling-ros-domain-{domain}.lock"
+        fh = open(path, "w")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            continue
+        try:
+            yield domain
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+            fh.close()
+        return
+    raise RunError(f"no free ROS domain among {candidates[0]}..{candidates[-1]} "
+                   "(another `sling run` holds each)")
+
+
+def executable(name: str) -> str:
+    """The node executable: beside this interpreter (a venv), on PATH, or in an
+    ament prefix's lib/sling_ros (a colcon install)."""
+    here = Path(sys.executable).parent / name
+    if here.exists():
+        return str(here)
+    found = shutil.which(name)
+    if found:
+        return found
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        candidate = Path(prefix) / "lib" / "sling_ros" / name
+        if prefix and candidate.exists():
+            return str(candidate)
+    raise RunError(f"executable {name!r} not found (install the package: pip install -e .)")
+
+
+def node_environment(domain: int) -> dict[str, str]:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONUNBUFFERED="1")
+    return env
+
+
+def start_nodes(params_path: Path, domain: int, log_dir: Path) -> list[tuple[str, subprocess.Popen]]:
+    procs = []
+    env = node_environment(domain)
+    for spec in NODES:
+        log = open(log_dir / f"{spec.executable}.log", "w")
+        cmd = [executable(spec.executable), "--ros-args", "--params-file", str(params_path)]
+        procs.append((spec.executable, subprocess.Popen(cmd, env=env, stdout=log,
+                                                        stderr=subprocess.STDOUT)))
+    return procs
+
+
+def stop_nodes(procs: list[tuple[str, subprocess.Popen]]) -> dict[str, int]:
+    """SIGINT every node, then SIGKILL what has not ended within STOP_GRACE."""
+    for _, p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + STOP_GRACE
+    codes = {}
+    for name, p in procs:
+        try:
+            codes[name] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            codes[name] = p.wait()
+    return codes
+
+
+def node_params(ms, mode: str, rtf: float, supervision: dict) -> dict[str, dict]:
+    from ..ros.params import mission_parameters
+    mission = mission_parameters(ms)
+    extra = {"sling_sim": {"mode": mode, "real_time_factor": float(rtf)},
+             "sling_supervisor": {k: v for k, v in supervision.items() if v is not None}}
+    return {spec.name: {**mission, **extra.get(spec.name, {})} for spec in NODES}
+
+
+def run_mission(ms, args, progress) -> tuple[int, dict]:
+    """Start the graph, run one mission; return (exit code, result)."""
+    from ..ros.params import params_file
+    pl = plan(ms)
+    supervision = {"tension_warn": args.tension_warn, "tension_trip": args.tension_trip,
+                   "tension_filter_time": args.tension_filter_time, "trip_action": args.trip_action}
+    with ros_domain(args.domain) as domain, tempfile.TemporaryDirectory(prefix="sling-run-") as tmp:
+        tmp = Path(tmp)
+        params_path = tmp / "params.yaml"
+        params_path.write_text(params_file(node_params(ms, args.mode, args.real_time_factor,
+                                                       supervision)))
+        procs = start_nodes(params_path, domain, tmp)
+        try:
+            code, result = _orchestrate(domain, procs, pl, args, progress, tmp)
+        finally:
+            codes = stop_nodes(procs)
+        result.update(mode=args.mode, ros_domain_id=domain, node_exit_codes=codes)
+        if code == EXIT_STARTUP:
+            result["node_logs"] = {n: (tmp / f"{n}.log").read_text()[-2000:] for n, _ in procs}
+        return code, result
+
+
+def _orchestrate(domain, procs, pl, args, progress, tmp):
+    os.environ.update(node_environment(domain))
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+
+    from ..ros import names, qos
+    rclpy.init(args=[])
+    node = Node("sling_run")
+    seen = {"summary": None, "phase": "waiting", "mode": None, "sim_time": 0.0,
+            "protection": "ok"}
+
+    def on_diag(msg):
+        for st in msg.status:
+            values = {kv.key: kv.value for kv in st.values}
+            if st.name.endswith("sling_supervisor"):
+                try:
+                    seen["sim_time"] = float(values.get("sim_time_s", "nan"))
+                except ValueError:
+                    pass
+                seen["protection"] = values.get("protection", "ok")
+
+    node.create_subscription(String, names.SUMMARY, lambda m: seen.update(summary=m.data),
+                             qos.LATCHED)
+    node.create_subscription(String, names.PHASE, lambda m: seen.update(phase=m.data), qos.LATCHED)
+    node.create_subscription(String, names.SUPERVISOR_MODE, lambda m: seen.update(mode=m.data),
+                             qos.LATCHED)
+    node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diag, qos.DIAGNOSTICS)
+    start = node.create_client(Trigger, names.START)
+    try:
+        deadline = time.monotonic() + args.startup_timeout
+        while True:
+            rclpy.spin_once(node, timeout_sec=0.1)
+            dead = [(n, p.returncode) for n, p in procs if p.poll() is not None]
+            if dead:
+                return EXIT_STARTUP, {"error": f"node(s) ended during start-up: {dead}"}
+            ready = (start.service_is_ready() and seen["mode"] is not None
+                     and node.count_publishers(names.STATE) >= 1
+                     and node.count_subscribers(names.STATE) >= 2
+                     and node.count_publishers(names.COMMAND) >= 1
+                     and node.count_subscribers(names.COMMAND) >= 1)
+            if ready:
+                break
+            if time.monotonic() > deadline:
+                return EXIT_STARTUP, {"error": f"nodes did not discover each other within "
+                                               f"{args.startup_timeout:g} s"}
+        future = start.call_async(Trigger.Request())
+        rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+        if not future.done() or not future.result().success:
+            return EXIT_STARTUP, {"error": "the controller did not accept the start request"}
+        deadline = time.monotonic() + args.timeout
+        while seen["summary"] is None:
+            rclpy.spin_once(node, timeout_sec=0.1)
+            progress(seen["sim_time"], seen["phase"])
+            dead = [(n, p.returncode) for n, p in procs if p.poll() is not None]
+            if dead:
+                return EXIT_STARTUP, {"error": f"node(s) ended during the mission: {dead}"}
+            if time.monotonic() > deadline:
+                return EXIT_TIMEOUT, {"error": f"mission not finished within {args.timeout:g} s "
+                                               f"(sim time {seen['sim_time']:.1f} s, phase "
+                                               f"{seen['phase']})"}
+        summary = json.loads(seen["summary"])
+        code = EXIT_COMPLETE if summary.get("outcome") == "complete" else EXIT_TRIP
+        return code, summary
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()

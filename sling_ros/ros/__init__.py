@@ -1,0 +1,1 @@
+"""ROS glue shared by the nodes: names, QoS, conversions, parameters, the runner."""

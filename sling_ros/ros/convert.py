@@ -1,0 +1,87 @@
+"""Message <-> core conversions: the only place that knows the JointState layout."""
+from __future__ import annotations
+
+import math
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from sensor_msgs.msg import JointState
+
+from ..core.model import Measurement, SlingState
+from ..core.simulate import nanoseconds
+from . import names
+
+
+class MessageError(ValueError):
+    """A message does not carry what the contract says it must."""
+
+
+def stamp(t: float) -> Time:
+    ns = nanoseconds(t)
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def seconds(msg_stamp: Time) -> float:
+    """Stamp -> sim seconds, exactly as `core.simulate.sample_time` rounds them."""
+    return (msg_stamp.sec * 1_000_000_000 + msg_stamp.nanosec) / 1e9
+
+
+def state_message(t: float, m: Measurement) -> JointState:
+    s = m.state
+    msg = JointState()
+    msg.header.stamp = stamp(t)
+    msg.name = list(names.STATE_JOINTS)
+    msg.position = [s.theta, s.length, s.phi]
+    msg.velocity = [s.theta_dot, s.length_rate, s.phi_dot]
+    msg.effort = [m.torque, m.tension, 0.0]
+    return msg
+
+
+def _index(msg: JointState, joints: tuple[str, ...], what: str) -> list[int]:
+    try:
+        return [list(msg.name).index(j) for j in joints]
+    except ValueError:
+        raise MessageError(f"{what} names {list(msg.name)}: must include {list(joints)}") from None
+
+
+def state_from_message(msg: JointState) -> tuple[float, SlingState, float, float]:
+    """(t, state, hub torque, tether tension); raises MessageError on a bad message."""
+    i_hub, i_reel, i_swing = _index(msg, names.STATE_JOINTS, "state")
+    try:
+        pos, vel, eff = msg.position, msg.velocity, msg.effort
+        state = SlingState(pos[i_hub], vel[i_hub], pos[i_swing], vel[i_swing], pos[i_reel],
+                           vel[i_reel])
+        torque, tension = eff[i_hub], eff[i_reel]
+    except IndexError:
+        raise MessageError("state: position, velocity and effort need one entry per joint") from None
+    bad = [f for f, v in zip(SlingState._fields, state) if not math.isfinite(v)]
+    if bad:
+        raise MessageError(f"state has non-finite {', '.join(bad)}")
+    if not state.length > 0.0:
+        raise MessageError(f"state has tether length {state.length!r} m: must be > 0")
+    return seconds(msg.header.stamp), state, torque, tension
+
+
+def command_message(stamp_of_state: Time, torque: float, winch_rate: float) -> JointState:
+    """Commands answer a state: the header stamp is that state's stamp."""
+    msg = JointState()
+    msg.header.stamp = stamp_of_state
+    msg.name = list(names.COMMAND_JOINTS)
+    msg.velocity = [math.nan, winch_rate]  # NaN: not commanded
+    msg.effort = [torque, math.nan]
+    return msg
+
+
+def command_from_message(msg: JointState) -> tuple[int, float, float]:
+    """(stamp ns, hub torque, winch rate); finiteness is the plant's to judge."""
+    i_hub, i_reel = _index(msg, names.COMMAND_JOINTS, "command")
+    try:
+        torque, rate = msg.effort[i_hub], msg.velocity[i_reel]
+    except IndexError:
+        raise MessageError("command: effort[hub] and velocity[tether_reel] are required") from None
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, torque, rate
+
+
+def status(name: str, level: bytes, message: str, values: dict) -> DiagnosticStatus:
+    return DiagnosticStatus(level=level, name=name, message=message, hardware_id="sling",
+                            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])

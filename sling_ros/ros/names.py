@@ -1,0 +1,29 @@
+"""Every topic, service and joint name of the interface contract (msg_docs/interfaces.md).
+
+Relative names, so a namespace (`--ros-args -r __ns:=/sling2`) moves a whole sling.
+"""
+
+STATE = "sling/joint_states"  # sensor_msgs/JointState, simulator or drivers -> all
+COMMAND = "sling/joint_commands"  # sensor_msgs/JointState, controller -> simulator or drivers
+CLOCK = "/clock"  # rosgraph_msgs/Clock, simulator
+DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/DiagnosticArray, simulator and supervisor
+PHASE = "sling/phase"  # std_msgs/String, controller (latched)
+SUPERVISOR_MODE = "sling/supervisor/mode"  # std_msgs/String run|hold|abort, supervisor (latched)
+SUMMARY = "sling/mission_summary"  # std_msgs/String (JSON), supervisor (latched)
+
+START = "sling/start"  # std_srvs/Trigger, controller
+HOLD = "sling/hold"  # std_srvs/Trigger, supervisor
+RESUME = "sling/resume"
+ABORT = "sling/abort"
+RESET = "sling/reset"
+
+TOPICS = (STATE, COMMAND, CLOCK, DIAGNOSTICS, PHASE, SUPERVISOR_MODE, SUMMARY)
+SERVICES = (START, HOLD, RESUME, ABORT, RESET)
+
+HUB = "hub"  # revolute: position theta, velocity theta_dot, effort hub torque
+REEL = "tether_reel"  # prismatic: position L, velocity L_dot, effort tether tension
+SWING = "tether_swing"  # revolute, unactuated: position phi, velocity phi_dot
+STATE_JOINTS = (HUB, REEL, SWING)
+COMMAND_JOINTS = (HUB, REEL)  # hub effort = torque; tether_reel velocity = winch rate
+
+MODE_RUN, MODE_HOLD, MODE_ABORT = "run", "hold", "abort"

@@ -1,0 +1,33 @@
+"""One `main()` for every node, with the Jazzy shutdown idiom: SIGINT raises
+KeyboardInterrupt, SIGTERM ExternalShutdownException; both end the node cleanly."""
+from __future__ import annotations
+
+import sys
+from typing import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from ..core.errors import SlingError
+
+EXIT_BAD_CONFIG = 2
+
+
+def run_node(make: Callable[[], Node], args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = make()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except SlingError as exc:  # configuration rejected at start-up
+        name = node.get_name() if node else (sys.argv[0].rsplit("/", 1)[-1])
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_CONFIG
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

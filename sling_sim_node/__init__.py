@@ -1,0 +1,1 @@
+"""The simulator node: the core's plant behind the sling's driver interface."""

@@ -1,0 +1,142 @@
+"""sling_sim_node: owns the core's plant, publishes /clock and the sling state,
+integrates the commands. Real motor drivers replace it by serving the same
+topics (msg_docs/interfaces.md).
+
+lockstep: the state of step k waits for the command that answers it (header
+stamp = the state's stamp); only then is the plant advanced one control period.
+realtime: the plant advances with the wall clock x real_time_factor, holding the
+latest command, as hardware does.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from sling_ros.core.errors import CommandError
+from sling_ros.core.model import Plant, PlantParams
+from sling_ros.core.scenarios import initial_conditions
+from sling_ros.core.simulate import nanoseconds, sample_time
+from sling_ros.nodes import NODES
+from sling_ros.ros import convert, names, qos
+from sling_ros.ros.params import declare_checked, declare_mission
+from sling_ros.ros.runner import run_node
+
+SPEC = NODES[0]
+RESEND_PERIOD = 0.25  # s wall: re-offer an unanswered lockstep state (discovery, late peers)
+REALTIME_TICK = 0.005  # s wall between realtime pacing ticks
+MAX_STEPS_PER_TICK = 500  # realtime: beyond this the sim falls behind (and reports it)
+
+
+class SimNode(Node):
+    def __init__(self):
+        super().__init__(SPEC.name)
+        self.mission = declare_mission(self)
+        opts = declare_checked(self, SPEC.params)
+        self.mode, self.rtf = opts["mode"], opts["real_time_factor"]
+        ic = initial_conditions(self.mission)
+        self.plant = Plant(PlantParams.from_mission(self.mission), ic.state, ic.input_energy)
+        self.t0, self.dt, self.k = ic.time, self.mission.control_period, 0
+        self.command = (0.0, 0.0)  # held in realtime mode
+        self.rejected = self.clamped = 0
+        self.last_problem = ""
+        self.state_pub = self.create_publisher(JointState, names.STATE, qos.STREAM)
+        self.clock_pub = self.create_publisher(Clock, names.CLOCK, qos.CLOCK)
+        self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
+        self.create_subscription(JointState, names.COMMAND, self.on_command, qos.STREAM)
+        self.last_publish = 0.0
+        if self.mode == "lockstep":
+            self.create_timer(RESEND_PERIOD, self.resend)
+        else:
+            self.wall0 = time.monotonic()
+            self.create_timer(REALTIME_TICK, self.pace)
+        self.create_timer(1.0, self.report)
+        self.publish()
+
+    @property
+    def now(self) -> float:
+        return sample_time(self.t0, self.k, self.dt)
+
+    def publish(self) -> None:
+        t = self.now
+        self.clock_pub.publish(Clock(clock=convert.stamp(t)))
+        self.state_pub.publish(convert.state_message(t, self.plant.measure()))
+        self.last_publish = time.monotonic()
+
+    def step(self, torque: float, winch_rate: float) -> bool:
+        """Advance one period; a non-finite command is rejected, never integrated."""
+        try:
+            applied = self.plant.step(self.dt, torque, winch_rate)
+        except CommandError as exc:
+            self.rejected += 1
+            self.last_problem = str(exc)
+            self.get_logger().error(f"rejected: {exc}", throttle_duration_sec=1.0)
+            return False
+        if applied.clamped:
+            self.clamped += 1
+            self.last_problem = f"command clamped by {', '.join(applied.clamped)}"
+        self.k += 1
+        return True
+
+    def on_command(self, msg: JointState) -> None:
+        try:
+            stamp_ns, torque, rate = convert.command_from_message(msg)
+        except convert.MessageError as exc:
+            self.rejected += 1
+            self.last_problem = str(exc)
+            self.get_logger().error(f"rejected: {exc}", throttle_duration_sec=1.0)
+            return
+        if self.mode == "realtime":
+            if math.isfinite(torque) and math.isfinite(rate):
+                self.command = (torque, rate)
+            else:
+                self.rejected += 1
+                self.last_problem = f"non-finite command ({torque!r}, {rate!r}) ignored"
+            return
+        if stamp_ns != nanoseconds(self.now):
+            return  # answers an earlier state (a resend): already integrated
+        if self.step(torque, rate):
+            self.publish()
+
+    def resend(self) -> None:
+        if time.monotonic() - self.last_publish >= RESEND_PERIOD:
+            self.publish()
+
+    def pace(self) -> None:
+        due = int((time.monotonic() - self.wall0) * self.rtf / self.dt)
+        for _ in range(min(due - self.k, MAX_STEPS_PER_TICK)):
+            if not self.step(*self.command):
+                self.command = (0.0, 0.0)
+                continue
+            self.publish()
+
+    def report(self) -> None:
+        level = DiagnosticStatus.OK
+        message = f"{self.mode}, t = {self.now:.3f} s"
+        if self.rejected or self.clamped:
+            level = DiagnosticStatus.WARN
+            message += f"; {self.last_problem}"
+        if self.mode == "realtime":
+            lag = (time.monotonic() - self.wall0) * self.rtf - self.now
+            if lag > 10 * self.dt:
+                level = DiagnosticStatus.WARN
+                message += f"; behind the wall clock by {lag:.3f} s of sim time"
+        array = DiagnosticArray()
+        array.header.stamp = convert.stamp(self.now)
+        array.status = [convert.status(self.get_name(), level, message, {
+            "sim_time_s": f"{self.now:.9f}", "steps": self.k, "rejected_commands": self.rejected,
+            "clamped_commands": self.clamped})]
+        self.diag_pub.publish(array)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(SimNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
