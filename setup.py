@@ -20,11 +20,13 @@ def data_files():
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
     ]
+    by_dir = {}  # share/sling_ros/<folder>[/<subfolder>] -> its files
     for folder in ("config", "launch", "msg_docs"):
-        paths = sorted(str(p) for p in (ROOT / folder).glob("*") if p.is_file())
-        if paths:
-            files.append((f"share/{PACKAGE}/{folder}", paths))
-    return files
+        for path in sorted((ROOT / folder).rglob("*")):
+            if path.is_file() and "__pycache__" not in path.parts:
+                rel = path.parent.relative_to(ROOT).as_posix()
+                by_dir.setdefault(f"share/{PACKAGE}/{rel}", []).append(str(path.relative_to(ROOT)))
+    return files + sorted(by_dir.items())
 
 
 setup(
@@ -45,7 +47,8 @@ setup(
         "rosbags==0.11.9",
     ],
     extras_require={
-        "test": ["pytest==9.2.0", "pytest-timeout==2.4.0", "sympy==1.14.0"],
+        "test": ["pytest==9.2.0", "pytest-timeout==2.4.0", "sympy==1.14.0",
+                 "colcon-common-extensions==0.3.0", "colcon-core==0.21.3"],
     },
     entry_points={
         "console_scripts": ["sling = sling_ros.cli.main:main"]

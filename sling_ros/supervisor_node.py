@@ -47,6 +47,7 @@ class SupervisorNode(Node):
         self.events: list[dict] = []
         self.mode = names.MODE_RUN
         self.summary_sent = False
+        self.hold_confirmed = False
         self.last_state_wall: float | None = None
         self.sim_time = -math.inf
         self.bad_states = 0
@@ -129,6 +130,14 @@ class SupervisorNode(Node):
             action = names.MODE_ABORT if self.opts["trip_action"] == "abort" else names.MODE_HOLD
             self.set_mode(action, "tension trip")
             self.publish_summary("tripped")
+        if self.mode == names.MODE_HOLD and not self.hold_confirmed and torque == 0.0 \
+                and state.length_rate == 0.0:
+            self.hold_confirmed = True  # the measured state shows the hold took effect
+            self.event("sling held: winch stopped, hub torque zero")
+            if self.monitor.level == "trip":
+                self.publish_summary("tripped")
+        elif self.mode != names.MODE_HOLD:
+            self.hold_confirmed = False
         self.check_agreement(t, phase)
         if phase == COMPLETE:
             self.finish("complete")
@@ -153,6 +162,7 @@ class SupervisorNode(Node):
         """The run so far as the sensors saw it (latched: a late reader gets it too)."""
         summary = self.measured.summary(self.tracker.transitions, self.plan)
         summary.update(steps=len(self.measured.rows) - 1, events=self.events, outcome=outcome,
+                       held=self.hold_confirmed,
                        peak_filtered_tension_N=self.monitor.peak_filtered,
                        tension_warn_N=self.opts["tension_warn"],
                        tension_trip_N=self.opts["tension_trip"])

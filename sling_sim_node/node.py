@@ -4,8 +4,8 @@ topics (msg_docs/interfaces.md).
 
 lockstep: the state of step k waits for the command that answers it (header
 stamp = the state's stamp); only then is the plant advanced one control period.
-realtime: the plant advances with the wall clock x real_time_factor, holding the
-latest command, as hardware does.
+realtime: from the first command on, the plant advances with the wall clock x
+real_time_factor, holding the latest command, as hardware does.
 """
 from __future__ import annotations
 
@@ -50,10 +50,9 @@ class SimNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
         self.create_subscription(JointState, names.COMMAND, self.on_command, qos.STREAM)
         self.last_publish = 0.0
-        if self.mode == "lockstep":
-            self.create_timer(RESEND_PERIOD, self.resend)
-        else:
-            self.wall0 = time.monotonic()
+        self.wall0: float | None = None  # realtime: wall time of the first command
+        self.create_timer(RESEND_PERIOD, self.resend)
+        if self.mode == "realtime":
             self.create_timer(REALTIME_TICK, self.pace)
         self.create_timer(1.0, self.report)
         self.publish()
@@ -94,6 +93,8 @@ class SimNode(Node):
         if self.mode == "realtime":
             if math.isfinite(torque) and math.isfinite(rate):
                 self.command = (torque, rate)
+                if self.wall0 is None:
+                    self.wall0 = time.monotonic()
             else:
                 self.rejected += 1
                 self.last_problem = f"non-finite command ({torque!r}, {rate!r}) ignored"
@@ -104,10 +105,13 @@ class SimNode(Node):
             self.publish()
 
     def resend(self) -> None:
+        """Offer the current state again while nobody answers (start-up, late peers)."""
         if time.monotonic() - self.last_publish >= RESEND_PERIOD:
             self.publish()
 
     def pace(self) -> None:
+        if self.wall0 is None:
+            return
         due = int((time.monotonic() - self.wall0) * self.rtf / self.dt)
         for _ in range(min(due - self.k, MAX_STEPS_PER_TICK)):
             if not self.step(*self.command):
@@ -121,7 +125,7 @@ class SimNode(Node):
         if self.rejected or self.clamped:
             level = DiagnosticStatus.WARN
             message += f"; {self.last_problem}"
-        if self.mode == "realtime":
+        if self.wall0 is not None:
             lag = (time.monotonic() - self.wall0) * self.rtf - self.now
             if lag > 10 * self.dt:
                 level = DiagnosticStatus.WARN

@@ -4,6 +4,7 @@
     sling simulate --config FILE [--set key=value]... [--json] [--continuous]
                    [--extend SECONDS] [--plot FILE.png] [--csv FILE]
     sling run      --config FILE [--set key=value]... [--json] [--mode lockstep|realtime]
+    sling params   --config FILE [--set key=value]...    (a ROS params file)
 """
 from __future__ import annotations
 
@@ -193,6 +194,15 @@ def cmd_run(args) -> int:
     return code
 
 
+def cmd_params(args) -> int:
+    """The ROS params file of a mission (every node, every key resolved)."""
+    from ..ros.params import params_file
+    from .run import node_params
+    ms = load(args)
+    sys.stdout.write(params_file(node_params(ms, args.mode, 1.0, {})))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sling", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -223,6 +233,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tension-filter-time", type=float, default=None, metavar="SECONDS")
     p.add_argument("--trip-action", choices=("hold", "abort"), default=None)
     p.set_defaults(func=cmd_run)
+    p = sub.add_parser("params", help="print the ROS params file of a mission (for ros2 run/launch)")
+    _mission_args(p)
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.set_defaults(func=cmd_params)
     return parser
 
 

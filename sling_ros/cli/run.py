@@ -188,7 +188,13 @@ def _orchestrate(domain, procs, pl, args, progress, tmp):
         if not future.done() or not future.result().success:
             return EXIT_STARTUP, {"error": "the controller did not accept the start request"}
         deadline = time.monotonic() + args.timeout
-        while seen["summary"] is None:
+
+        def finished():  # complete or aborted; a trip once the hold has taken effect
+            if seen["summary"] is None:
+                return False
+            summary = json.loads(seen["summary"])
+            return summary["outcome"] != "tripped" or summary["held"]
+        while not finished():
             rclpy.spin_once(node, timeout_sec=0.1)
             progress(seen["sim_time"], seen["phase"])
             dead = [(n, p.returncode) for n, p in procs if p.poll() is not None]

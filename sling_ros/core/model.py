@@ -50,12 +50,13 @@ class PlantParams:
     torque_limit: float = math.inf
     winch_rate_limit: float = math.inf
     winch_accel_limit: float = math.inf
+    tether_length: float = math.inf  # all the tether on the reel: L stops there
 
     @classmethod
     def from_mission(cls, mission: Mission) -> "PlantParams":
         return cls(mission.payload_mass, mission.hub_radius, mission.hub_inertia,
                    mission.power_limit, mission.torque_limit, mission.winch_rate_limit,
-                   mission.winch_accel_limit)
+                   mission.winch_accel_limit, mission.final_length)
 
 
 def accelerations(p: PlantParams, s: SlingState, torque: float, length_accel: float
@@ -193,6 +194,9 @@ class Plant:
         if abs(winch_rate) > p.winch_rate_limit:
             winch_rate = math.copysign(p.winch_rate_limit, winch_rate)
             clamped.append("winch_rate_limit")
+        if winch_rate > 0.0 and self._y[4] >= p.tether_length:
+            winch_rate = 0.0
+            clamped.append("tether_length")
         return Applied(torque, winch_rate, tuple(clamped))
 
     def step(self, dt: float, torque: float, winch_rate: float) -> Applied:
@@ -201,25 +205,45 @@ class Plant:
             raise CommandError(f"step dt = {dt!r} s: must be a positive finite number")
         applied = self.limit(torque, winch_rate)
         self._torque, self._winch_target = applied.torque, applied.winch_rate
-        y, p = self._y, self.params
-        a = p.winch_accel_limit
+        a = self.params.winch_accel_limit
         if math.isinf(a):  # ideal winch: the rate steps, the tether takes the impulse
-            u, v = applied.winch_rate, y[5]
-            # the L_dot terms of Eq. 34: 1/2 m (L_dot^2 - 2 r L_dot theta_dot sin(phi))
-            y[7] -= 0.5 * p.payload_mass * (u - v) * (u + v - 2.0 * p.hub_radius * y[1]
-                                                      * math.sin(y[2]))
-            y[5] = u
-            self._integrate(dt, 0.0)
+            self._set_rate(applied.winch_rate)
+            self._run(dt, 0.0)
         else:  # ramp at the limit until the commanded rate is reached, then hold it
-            gap = applied.winch_rate - y[5]
+            gap = applied.winch_rate - self._y[5]
             ramp = min(dt, abs(gap) / a)
             if ramp > 0.0:
-                self._integrate(ramp, math.copysign(a, gap))
-                if ramp < dt:  # reached: remove the round-off of the ramp
-                    y[5] = applied.winch_rate
+                self._run(ramp, math.copysign(a, gap))
+                if ramp < dt and self._winch_target == applied.winch_rate:
+                    self._y[5] = applied.winch_rate  # reached: remove the ramp's round-off
             if dt - ramp > 0.0:
-                self._integrate(dt - ramp, 0.0)
+                self._run(dt - ramp, 0.0)
         return applied
+
+    def _set_rate(self, rate: float) -> None:
+        """Step the reel-out rate; the impulsive tether work changes only the L_dot
+        terms of Eq. 34, 1/2 m (L_dot^2 - 2 r L_dot theta_dot sin(phi)), and is
+        booked as braking energy."""
+        y, p = self._y, self.params
+        v = y[5]
+        y[7] -= 0.5 * p.payload_mass * (rate - v) * (rate + v - 2.0 * p.hub_radius * y[1]
+                                                     * math.sin(y[2]))
+        y[5] = rate
+
+    def _run(self, duration: float, lacc: float) -> None:
+        """Integrate `duration` s at L_ddot = lacc; the reel stops dead at the tether's end."""
+        y = self._y
+        hit = _first_reach(self.params.tether_length - y[4], y[5], lacc, duration)
+        if hit is None:
+            self._integrate(duration, lacc)
+            return
+        if hit > 0.0:
+            self._integrate(hit, lacc)
+        y[4] = self.params.tether_length
+        self._set_rate(0.0)
+        self._winch_target = 0.0
+        if duration - hit > 0.0:
+            self._integrate(duration - hit, 0.0)
 
     def _integrate(self, dt: float, lacc: float) -> None:
         """Classical RK4 over dt with L_ddot = lacc, in sub-steps sized to the dynamics.
@@ -270,6 +294,22 @@ class Plant:
             phd += h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
             L, Ld = L1, Ld1
         y[:] = th, wd, ph, phd, L, Ld, e_in, e_br
+
+
+def _first_reach(gap: float, rate: float, accel: float, horizon: float) -> float | None:
+    """First time in [0, horizon] at which rate t + accel t^2 / 2 reaches gap >= 0."""
+    if gap <= 0.0:
+        return 0.0 if rate > 0.0 or accel > 0.0 else None
+    if accel == 0.0:
+        roots = [gap / rate] if rate > 0.0 else []
+    else:
+        disc = rate * rate + 2.0 * accel * gap
+        if disc < 0.0:
+            return None
+        root = math.sqrt(disc)
+        roots = [(-rate + root) / accel, (-rate - root) / accel]
+    roots = [t for t in roots if 0.0 <= t <= horizon]
+    return min(roots) if roots else None
 
 
 def _rate_scale(y: list[float], params: PlantParams) -> float:

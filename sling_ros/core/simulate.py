@@ -106,7 +106,9 @@ def summarize(ms: Mission, pl: Plan, series: dict[str, np.ndarray],
               transitions: list[tuple[str, float]]) -> dict:
     """Phases, mission time, tension peak and energies of a run."""
     starts = dict(transitions)
-    starts["initial_spin"] = 0.0  # an ideal motor spins the rigid sling up before the run starts
+    # An ideal motor spins the rigid sling up before the run's first sample: the
+    # mission began that long before it (0 s with a torque-limited motor).
+    starts["initial_spin"] = transitions[0][1] - initial_conditions(ms, pl).time
     names = [n for n, _ in transitions if n != COMPLETE]
     t = series["t"]
     phases = []
@@ -117,8 +119,8 @@ def summarize(ms: Mission, pl: Plan, series: dict[str, np.ndarray],
         phases.append({"name": name, "start_s": starts[name], "duration_s": end - starts[name],
                        "input_energy_J": float(energy)})
     completed = COMPLETE in starts
-    mission_time = starts.get(COMPLETE, math.nan)
-    at_end = int(np.searchsorted(t, mission_time)) if completed else len(t) - 1
+    mission_time = starts.get(COMPLETE, math.nan) - starts["initial_spin"]
+    at_end = int(np.searchsorted(t, starts[COMPLETE])) if completed else len(t) - 1
     at_end = min(at_end, len(t) - 1)
     peak = int(np.argmax(series["tension"]))
     return {

@@ -78,3 +78,11 @@ def test_bad_input_fails_with_a_clear_message(args, words):
 def test_missing_config_file(tmp_path):
     out = sling("plan", "--config", str(tmp_path / "none.yaml"), check=False)
     assert out.returncode == 2 and "does not exist" in out.stderr
+
+
+@pytest.mark.parametrize("path", sorted((CONFIG / "ros").glob("*.params.yaml")), ids=lambda p: p.stem)
+def test_shipped_ros_params_files_are_the_missions(path):
+    mission = CONFIG / path.name.replace(".params.yaml", ".yaml")
+    generated = sling("params", "--config", str(mission)).stdout
+    shipped = "".join(l for l in path.read_text().splitlines(True) if not l.startswith("#"))
+    assert shipped == generated

@@ -110,3 +110,19 @@ def test_substeps_resolve_the_hub_tether_mode():
     assert got.phi == pytest.approx(truth[2], rel=2e-3)
     assert got.phi_dot == pytest.approx(truth[3], rel=2e-3)
     assert abs(truth[2] - s0.phi) > 0.1 * abs(s0.phi)  # the mode did swing
+
+
+@pytest.mark.parametrize("params", [PlantParams(0.05, 0.1, 0.002, tether_length=1.0),
+                                    PlantParams(0.05, 0.1, 0.002, winch_accel_limit=5.0,
+                                                tether_length=1.0)])
+def test_the_reel_stops_at_the_tether_end(params):
+    """Commands held too long (a late controller) cannot reel out more tether than
+    there is: the reel stops dead at the end, the impulse booked, and says so."""
+    plant = Plant(params, SlingState(0.0, 3.0, 0.3, 0.0, 0.97, 0.3))
+    plant.step(0.2, 0.0, 0.5)  # would reach 1.07 m
+    assert plant.state.length == 1.0 and plant.state.length_rate == 0.0
+    assert relative_residual(plant) < 1e-6
+    assert plant.step(0.01, 0.0, 0.5).clamped == ("tether_length",)
+    assert plant.state.length == 1.0
+    assert plant.step(0.01, 0.0, -0.1).clamped == ()  # reeling in is fine
+    assert plant.state.length < 1.0

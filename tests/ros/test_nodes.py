@@ -1,0 +1,158 @@
+"""The nodes in one process, over real DDS on a domain of their own: the
+interface contract in msg_docs, start-up rejection of bad parameters, and the
+simulator's handling of bad commands."""
+from __future__ import annotations
+
+import math
+import os
+import re
+import time
+from pathlib import Path
+
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from sling_ros.cli.run import node_params, ros_domain
+from sling_ros.core.config import SCHEMA
+from sling_ros.core.errors import ConfigError
+from sling_ros.nodes import NODES
+from sling_ros.ros import convert, names, qos
+from sling_ros.ros.params import params_file
+from sling_ros.supervisor_node import SupervisorNode
+from sling_control_node.node import ControlNode
+from sling_sim_node.node import SimNode
+from tests.conftest import ROOT, mission
+
+DOCS = ROOT / "msg_docs" / "interfaces.md"
+NODE_CLASSES = {"sling_sim": SimNode, "sling_control": ControlNode,
+                "sling_supervisor": SupervisorNode}
+
+
+@pytest.fixture
+def ros(tmp_path):
+    """rclpy on a ROS domain no other run holds; `start(params)` inits with a params file."""
+    with ros_domain(None) as domain:
+        os.environ["ROS_DOMAIN_ID"] = str(domain)
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+        def start(params: dict):
+            path = tmp_path / "params.yaml"
+            path.write_text(params_file(params))
+            rclpy.init(args=["--ros-args", "--params-file", str(path)])
+        yield start
+        rclpy.try_shutdown()
+
+
+def graph_params(**changes):
+    return node_params(mission("lab_tabletop", **changes), "lockstep", 1.0, {})
+
+
+def documented_table(section: str) -> list[list[str]]:
+    text = DOCS.read_text().split(f"## {section}", 1)[1].split("\n## ", 1)[0]
+    return [[c.strip().strip("`") for c in line.split("|")[1:-1]]
+            for line in text.splitlines() if line.startswith("| `")]
+
+
+def test_msg_docs_names_exactly_what_the_nodes_declare(ros):
+    ros(graph_params())
+    nodes = [cls() for cls in NODE_CLASSES.values()]
+    try:
+        topics = {e.topic_name for n in nodes for e in (*n.publishers, *n.subscriptions)
+                  } - {"/parameter_events", "/rosout"}  # every node's infrastructure
+        services = {n.resolve_service_name(s.srv_name) for n in nodes for s in n.services}
+        services = {s for s in services
+                    if not any(s.startswith(f"/{n.get_name()}/") for n in nodes)}  # parameters
+        params = {(n.get_name(), p) for n in nodes for p in n._parameters
+                  if p not in ("use_sim_time", "start_type_description_service")}  # rclpy's own
+    finally:
+        for n in nodes:
+            n.destroy_node()
+    assert topics == {row[0] for row in documented_table("Topics") if row[0].startswith("/")}
+    assert topics == {"/" + t.lstrip("/") for t in names.TOPICS}
+    assert services == {row[0] for row in documented_table("Services (std_srvs/Trigger)")}
+    assert services == {"/" + s for s in names.SERVICES}
+    mission_keys = {p.name for p in SCHEMA}
+    node_rows = documented_table("Parameters")
+    assert {(r[0], r[1]) for r in node_rows} | {(n, k) for n in NODE_CLASSES for k in mission_keys} \
+        == params
+    specs = {spec.name: {p.name: p for p in spec.params} for spec in NODES}
+    for node, name, kind, unit, default, allowed, meaning in node_rows:
+        p = specs[node][name]
+        assert (unit, allowed, meaning) == (p.unit or "—", p.range_text(), p.description)
+        assert kind == ("string" if p.kind is str else "double")
+
+
+@pytest.mark.parametrize("changes,words", [
+    ({"payload_mass": -1.0}, ["payload_mass", "-1"]),
+    ({"payload_mass": 0.0}, ["payload_mass = 0", "(0, .inf]"]),
+    ({"beta": 1.5}, ["beta", "1.5"]),
+    ({"payload_mass": math.nan}, ["payload_mass", "nan"]),
+])
+def test_a_bad_parameter_stops_every_node_at_start_up(ros, changes, words):
+    params = graph_params()
+    for node in params.values():
+        node.update(changes)
+    ros(params)
+    for cls in NODE_CLASSES.values():
+        with pytest.raises(ConfigError) as err:
+            cls()
+        for w in words:
+            assert w in str(err.value), str(err.value)
+
+
+def test_a_bad_node_parameter_names_itself(ros):
+    params = graph_params()
+    params["sling_sim"]["mode"] = "warp"
+    params["sling_supervisor"]["tension_trip"] = -3.0
+    ros(params)
+    with pytest.raises(ConfigError, match="mode"):
+        SimNode()
+    with pytest.raises(ConfigError, match="tension_trip"):
+        SupervisorNode()
+
+
+class Probe(Node):
+    """A stand-in controller: sends chosen commands, records the states it gets."""
+
+    def __init__(self):
+        super().__init__("probe")
+        self.states: list[JointState] = []
+        self.pub = self.create_publisher(JointState, names.COMMAND, qos.STREAM)
+        self.create_subscription(JointState, names.STATE, self.states.append, qos.STREAM)
+
+
+def spin_until(executor, condition, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        executor.spin_once(timeout_sec=0.05)
+
+
+def test_simulator_rejects_nan_and_steps_on_the_answering_command(ros):
+    ros(graph_params())
+    sim, probe = SimNode(), Probe()
+    ex = SingleThreadedExecutor()
+    ex.add_node(sim)
+    ex.add_node(probe)
+    try:
+        spin_until(ex, lambda: probe.states)  # discovery; the sim re-offers its state
+        first = probe.states[-1]
+        before = (sim.k, sim.plant.state)
+        probe.pub.publish(convert.command_message(first.header.stamp, math.nan, 0.1))
+        probe.pub.publish(convert.command_message(first.header.stamp, 0.01, math.inf))
+        spin_until(ex, lambda: sim.rejected == 2)
+        assert (sim.k, sim.plant.state) == before  # never integrated
+        stale = convert.stamp(-1.0)
+        probe.pub.publish(convert.command_message(stale, 0.01, 0.0))  # answers no state of ours
+        probe.pub.publish(convert.command_message(first.header.stamp, 1e3, 0.0))  # clamped
+        spin_until(ex, lambda: sim.k == 1)
+        assert sim.clamped == 1 and sim.plant.measure().torque == 0.1  # torque_limit
+        spin_until(ex, lambda: convert.seconds(probe.states[-1].header.stamp) == 0.01)
+        t, state, torque, tension = convert.state_from_message(probe.states[-1])
+        assert torque == 0.1 and state.theta_dot > 0.0
+    finally:
+        sim.destroy_node()
+        probe.destroy_node()

@@ -1,0 +1,86 @@
+"""The ROS stack as a user runs it: `sling run` starts the three node processes
+on a ROS domain of its own (locked for the run), real DDS between them, and
+ends every process by its PID. Each wait is bounded by `sling run`'s timeouts
+and by the subprocess timeout here."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import CONFIG, closed_loop
+
+SLING = str(Path(sys.executable).parent / "sling")
+
+
+def sling_run(config: str, *args: str, timeout: float = 300.0) -> tuple[int, dict]:
+    out = subprocess.run([SLING, "run", "--config", str(CONFIG / f"{config}.yaml"), "--json",
+                          "--timeout", str(timeout - 30), *args],
+                         capture_output=True, text=True, timeout=timeout)
+    assert out.stdout, out.stderr
+    return out.returncode, json.loads(out.stdout)
+
+
+def assert_same_as_offline(result: dict, name: str):
+    offline = closed_loop(name).summary
+    dt = offline["control_period_s"]
+    assert [p["name"] for p in result["phases"]] == [p["name"] for p in offline["phases"]]
+    for got, want in zip(result["phases"], offline["phases"]):
+        assert got["start_s"] == pytest.approx(want["start_s"], abs=dt)
+        assert got["duration_s"] == pytest.approx(want["duration_s"], abs=dt)
+    assert result["mission_time_s"] == pytest.approx(offline["mission_time_s"], abs=dt)
+    assert result["peak_tension_N"] == pytest.approx(offline["peak_tension_N"], rel=1e-6)
+    return offline
+
+
+def test_lockstep_fig4_reproduces_the_offline_run_and_the_paper():
+    code, result = sling_run("paper_fig4")
+    assert code == 0 and result["outcome"] == "complete" and result["mode"] == "lockstep"
+    assert set(result["node_exit_codes"].values()) == {0}
+    assert_same_as_offline(result, "paper_fig4")
+    assert result["steps"] == closed_loop("paper_fig4").steps
+    deployment = next(p for p in result["phases"] if p["name"] == "deployment")
+    assert deployment["duration_s"] == pytest.approx(1960.0, rel=0.005)  # the paper
+    assert result["peak_tension_N"] == pytest.approx(57e3, rel=0.02)
+
+
+def test_lockstep_power_constrained_fig6():
+    code, result = sling_run("paper_fig6", timeout=400.0)
+    assert code == 0 and result["outcome"] == "complete"
+    assert_same_as_offline(result, "paper_fig6")
+    final = next(p for p in result["phases"] if p["name"] == "final_spin")
+    assert final["duration_s"] == pytest.approx(22 * 3600.0, rel=0.02)
+    assert result["mission_time_s"] == pytest.approx(36 * 3600.0, rel=0.02)
+    assert final["input_energy_J"] == pytest.approx(400e6, rel=0.02)
+
+
+def test_realtime_run_completes_a_lab_mission():
+    code, result = sling_run("lab_tabletop", "--mode", "realtime", "--real-time-factor", "5",
+                             timeout=120.0)
+    assert code == 0 and result["outcome"] == "complete" and result["mode"] == "realtime"
+    assert set(result["node_exit_codes"].values()) == {0}
+    assert [p["name"] for p in result["phases"]] == ["initial_spin", "deployment", "final_spin"]
+    assert result["final_length_m"] == pytest.approx(1.0, rel=1e-6)
+    # commands held across late wall-clock ticks make it differ from lockstep, but not much
+    assert result["mission_time_s"] == pytest.approx(closed_loop("lab_tabletop").summary[
+        "mission_time_s"], rel=0.3)
+
+
+@pytest.mark.parametrize("action", ["hold", "abort"])
+def test_a_tension_trip_holds_or_aborts_and_every_process_exits_cleanly(action):
+    peak = closed_loop("lab_tabletop").summary["peak_tension_N"]
+    code, result = sling_run("lab_tabletop", "--tension-trip", str(0.6 * peak),
+                             "--trip-action", action, timeout=120.0)
+    assert code == 1
+    assert set(result["node_exit_codes"].values()) == {0}
+    events = [e["event"] for e in result["events"]]
+    assert any(e.startswith("tension trip") for e in events)
+    if action == "hold":
+        assert result["outcome"] == "tripped" and result["held"]
+        assert "sling held: winch stopped, hub torque zero" in events
+    else:
+        assert result["outcome"] == "aborted"
+        assert "mode abort: tension trip" in events
