@@ -113,9 +113,14 @@ def node_params(ms, mode: str, rtf: float, supervision: dict) -> dict[str, dict]
     return {spec.name: {**mission, **extra.get(spec.name, {})} for spec in NODES}
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt  # SIGTERM ends `sling run` like Ctrl-C: nodes stopped, nothing orphaned
+
+
 def run_mission(ms, args, progress) -> tuple[int, dict]:
     """Start the graph, run one mission; return (exit code, result)."""
     from ..ros.params import params_file
+    signal.signal(signal.SIGTERM, _terminate)
     pl = plan(ms)
     supervision = {"tension_warn": args.tension_warn, "tension_trip": args.tension_trip,
                    "tension_filter_time": args.tension_filter_time, "trip_action": args.trip_action}
