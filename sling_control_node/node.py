@@ -28,6 +28,7 @@ class ControlNode(Node):
         self.mission = declare_mission(self)
         self.controller = MissionController(self.mission)
         self.started = False
+        self.waiting_state: JointState | None = None  # the last state seen before start
         self.mode = names.MODE_RUN
         self.announced = None
         self.cmd_pub = self.create_publisher(JointState, names.COMMAND, qos.STREAM)
@@ -46,7 +47,10 @@ class ControlNode(Node):
     def on_start(self, request, response):
         response.success = not self.started
         response.message = "mission started" if not self.started else "already started"
-        self.started = True
+        if not self.started:
+            self.started = True
+            if self.waiting_state is not None:  # answer it now: lockstep need not wait for a resend
+                self.on_state(self.waiting_state)
         return response
 
     def on_mode(self, msg: String) -> None:
@@ -54,6 +58,7 @@ class ControlNode(Node):
 
     def on_state(self, msg: JointState) -> None:
         if not self.started:
+            self.waiting_state = msg
             return
         try:
             t, state, _, _ = convert.state_from_message(msg)

@@ -192,7 +192,8 @@ def _orchestrate(domain, procs, pl, args, progress, tmp):
         rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
         if not future.done() or not future.result().success:
             return EXIT_STARTUP, {"error": "the controller did not accept the start request"}
-        deadline = time.monotonic() + args.timeout
+        started = time.monotonic()
+        deadline = started + args.timeout
 
         def finished():  # complete or aborted; a trip once the hold has taken effect
             if seen["summary"] is None:
@@ -210,6 +211,8 @@ def _orchestrate(domain, procs, pl, args, progress, tmp):
                                                f"(sim time {seen['sim_time']:.1f} s, phase "
                                                f"{seen['phase']})"}
         summary = json.loads(seen["summary"])
+        summary["mission_wall_s"] = wall = time.monotonic() - started  # start to summary
+        summary["step_rate_hz"] = summary["steps"] / wall if wall > 0 else math.nan
         code = EXIT_COMPLETE if summary.get("outcome") == "complete" else EXIT_TRIP
         return code, summary
     finally:

@@ -254,6 +254,7 @@ class MissionController:
         self._phase: Phase | None = None
         self._start = 0.0
         self._held_since: float | None = None
+        self._slope_cache: tuple | None = None  # (L, phi, slope) of _slope
         self.transitions: list[tuple[str, float]] = []  # (phase name, start time)
 
     @property
@@ -342,12 +343,25 @@ class MissionController:
         p, dt = self._ideal, self.dt
         guess = hub_torque_for(p, s._replace(length_rate=winch_rate),
                                (target_rate - s.theta_dot) / dt)
-        probe = 1e-3 * abs(guess) + p.hub_inertia * abs(s.theta_dot) * 1e-6 / dt + 1e-12
-        reached = [self._predict(s, torque, winch_rate) for torque in (guess, guess + probe)]
-        slope = (reached[1] - reached[0]) / probe
+        reached = self._predict(s, guess, winch_rate)
+        slope = self._slope(s, guess, winch_rate, reached)
         if not slope > 0.0:  # cannot happen below the period limit the mission config enforces
             return guess
-        return guess + (target_rate - reached[0]) / slope
+        return guess + (target_rate - reached) / slope
+
+    def _slope(self, s: SlingState, guess: float, winch_rate: float, reached: float) -> float:
+        """d(theta_dot after a period)/d(torque): found with a probe step, and reused
+        while the tether's length and angle stay within 2 % and 0.02 rad (it varies
+        slowly with them, and only scales the small correction to the guess)."""
+        cached = self._slope_cache
+        if cached and abs(s.length - cached[0]) <= 0.02 * cached[0] \
+                and abs(s.phi - cached[1]) <= 0.02:
+            return cached[2]
+        probe = 1e-3 * abs(guess) + self._ideal.hub_inertia * abs(s.theta_dot) * 1e-6 / self.dt \
+            + 1e-12
+        slope = (self._predict(s, guess + probe, winch_rate) - reached) / probe
+        self._slope_cache = (s.length, s.phi, slope)
+        return slope
 
     def _may_pass(self, s: SlingState, torque: float, cap: float) -> bool:
         """Could `torque` held for a period take the hub past `cap`? A cheap bound:

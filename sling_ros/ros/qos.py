@@ -2,9 +2,9 @@
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
 
-# State and commands: reliable, and deep enough that a 1 kHz stream survives
-# the 20-100 ms stalls measured on these machines.
-STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+# State and commands: reliable and keep-all, so a reader that falls behind (the
+# supervisor on a loaded machine) slows the lockstep down instead of losing samples.
+STREAM = QoSProfile(history=HistoryPolicy.KEEP_ALL,
                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 # Phase, supervisor mode, mission summary: the last value reaches late joiners.
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
