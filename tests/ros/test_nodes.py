@@ -156,3 +156,96 @@ def test_simulator_rejects_nan_and_steps_on_the_answering_command(ros):
     finally:
         sim.destroy_node()
         probe.destroy_node()
+
+
+class Operator(Node):
+    """What an operator's tools see and do: diagnostics, phase, services."""
+
+    def __init__(self):
+        super().__init__("operator")
+        from diagnostic_msgs.msg import DiagnosticArray
+        from std_msgs.msg import String
+        from std_srvs.srv import Trigger
+        self.diag: dict[str, object] = {}
+        self.phase = None
+        self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self.on_diag, qos.DIAGNOSTICS)
+        self.create_subscription(String, names.PHASE, lambda m: setattr(self, "phase", m.data),
+                                 qos.LATCHED)
+        self.phase_pub = self.create_publisher(String, names.PHASE, qos.LATCHED)
+        self.triggers = {n: self.create_client(Trigger, n) for n in names.SERVICES}
+        self.Trigger = Trigger
+
+    def on_diag(self, msg):
+        for st in msg.status:
+            self.diag[st.name] = st
+
+    def call(self, executor, service):
+        future = self.triggers[service].call_async(self.Trigger.Request())
+        spin_until(executor, future.done)
+        return future.result()
+
+
+def supervisor_status(op):
+    return next((st for name, st in op.diag.items() if name.endswith("sling_supervisor")), None)
+
+
+def test_hold_resume_abort_through_the_services(ros):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    ros(graph_params())
+    sim, ctrl, sup, op = SimNode(), ControlNode(), SupervisorNode(), Operator()
+    ex = SingleThreadedExecutor()
+    for n in (sim, ctrl, sup, op):
+        ex.add_node(n)
+    try:
+        spin_until(ex, lambda: all(c.service_is_ready() for c in op.triggers.values()))
+        assert op.call(ex, names.START).success
+        spin_until(ex, lambda: sim.plant.state.length > 0.2)  # deploying
+        assert op.call(ex, names.HOLD).success
+        spin_until(ex, lambda: sup.hold_confirmed)
+        spin_until(ex, lambda: sim.plant.state.length_rate == 0.0)  # the reel has braked
+        k, length = sim.k, sim.plant.state.length
+        spin_until(ex, lambda: sim.k > k + 20)  # lockstep goes on, the sling stays held
+        assert sim.plant.state.length == length and sim.plant.measure().torque == 0.0
+        spin_until(ex, lambda: supervisor_status(op) is not None
+                   and supervisor_status(op).message == "held")
+        assert supervisor_status(op).level == DiagnosticStatus.WARN
+        assert op.call(ex, names.RESUME).success
+        spin_until(ex, lambda: sim.plant.state.length > length)  # the schedule goes on
+        assert op.call(ex, names.ABORT).success
+        spin_until(ex, lambda: op.phase == "aborted")
+        assert not op.call(ex, names.RESUME).success  # an abort is final
+        spin_until(ex, lambda: sup.summary_sent)
+        spin_until(ex, lambda: sim.plant.state.length_rate == 0.0)  # the reel has braked
+        k, state = sim.k, sim.plant.state
+        spin_until(ex, lambda: sim.k > k + 5)
+        assert sim.plant.state.length == state.length and sim.plant.measure().torque == 0.0
+    finally:
+        for n in (sim, ctrl, sup, op):
+            n.destroy_node()
+
+
+def test_supervisor_flags_phase_disagreement_and_stale_state(ros):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from std_msgs.msg import String
+    params = node_params(mission("paper_fig6"), "lockstep", 1.0, {})  # a long deployment
+    params["sling_supervisor"]["stale_timeout"] = 0.5
+    ros(params)
+    sim, ctrl, sup, op = SimNode(), ControlNode(), SupervisorNode(), Operator()
+    ex = SingleThreadedExecutor()
+    for n in (sim, ctrl, sup, op):
+        ex.add_node(n)
+    try:
+        spin_until(ex, lambda: op.triggers[names.START].service_is_ready())
+        assert op.call(ex, names.START).success
+        spin_until(ex, lambda: sup.tracker.phase == "deployment")
+        op.phase_pub.publish(String(data="initial_spin"))  # as if the controller were wrong
+        spin_until(ex, lambda: supervisor_status(op) is not None
+                   and "phase disagreement" in supervisor_status(op).message)
+        assert supervisor_status(op).level == DiagnosticStatus.WARN
+        ex.remove_node(sim)  # the state stops
+        sim.destroy_node()
+        spin_until(ex, lambda: supervisor_status(op).level == DiagnosticStatus.STALE)
+        assert supervisor_status(op).message == "no state received"
+    finally:
+        for n in (ctrl, sup, op):
+            n.destroy_node()
