@@ -52,7 +52,7 @@ def main() -> int:
     load = os.getloadavg()[0]
     print(f"paper cases, `sling simulate` at shipped control periods "
           f"(load average {load:.2f}, {os.cpu_count()} cores)")
-    print(f"| case | control period (s) | steps | simulation (s) | µs/step | command wall (s) |")
+    print("| case | control period (s) | steps | simulation (s) | µs/step | command wall (s) |")
     print("|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['case']} | {r['control_period_s']:g} | {r['steps']} | {r['simulation_s']:.2f} "

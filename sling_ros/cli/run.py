@@ -22,7 +22,6 @@ from pathlib import Path
 
 from ..core.errors import SlingError
 from ..core.planner import plan
-from ..core.simulate import jsonable
 from ..nodes import NODES
 
 EXIT_COMPLETE, EXIT_TRIP, EXIT_STARTUP, EXIT_TIMEOUT = 0, 1, 2, 3

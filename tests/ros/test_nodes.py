@@ -5,9 +5,7 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import time
-from pathlib import Path
 
 import pytest
 import rclpy

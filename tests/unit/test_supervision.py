@@ -2,7 +2,6 @@
 and the controller's hold / resume / abort."""
 import math
 
-import numpy as np
 import pytest
 
 from sling_ros.core.model import Plant, PlantParams, SlingState
