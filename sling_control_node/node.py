@@ -31,6 +31,7 @@ class ControlNode(Node):
         self.waiting_state: JointState | None = None  # the last state seen before start
         self.mode = names.MODE_RUN
         self.announced = None
+        self.sent = 0  # commands published
         self.cmd_pub = self.create_publisher(JointState, names.COMMAND, qos.STREAM)
         self.phase_pub = self.create_publisher(String, names.PHASE, qos.LATCHED)
         self.create_subscription(JointState, names.STATE, self.on_state, qos.STREAM)
@@ -75,6 +76,7 @@ class ControlNode(Node):
             ctrl.resume(t)
         cmd = ctrl.command(t, state)
         self.cmd_pub.publish(convert.command_message(msg.header.stamp, cmd.torque, cmd.winch_rate))
+        self.sent += 1
         self.announce(cmd.phase)
 
 

@@ -31,6 +31,17 @@ SUPERVISOR_PARAMS = (
           "before a WARN", default=0.0, low=0.0, low_open=False),
 )
 
+RECORDER_PARAMS = (
+    Param("bag_path", "", "directory of the rosbag2 bag to write (must not exist); empty: "
+          "runs/<UTC time>-recording", default="", kind=str),
+    Param("storage", "", "rosbag2 storage plugin", default="mcap", kind=str,
+          choices=("mcap", "sqlite3")),
+    Param("extra_topics", "", "comma-separated topics to record besides the contract's "
+          "(types found on the graph)", default="", kind=str),
+    Param("segment_period", "s", "wall time between closed bag files: at most this much is "
+          "lost if the recorder is killed", default=1.0, low=0.0, high=3600.0),
+)
+
 
 @dataclass(frozen=True)
 class NodeSpec:
@@ -48,4 +59,7 @@ NODES = (
              "the scheduled scenario's open-loop laws: state in, commands out"),
     NodeSpec("sling_supervisor_node", "sling_ros.supervisor_node:main", "sling_supervisor",
              SUPERVISOR_PARAMS, "mission phases and tension limits from the measured state"),
+    NodeSpec("sling_recorder_node", "sling_ros.recorder_node:main", "sling_recorder",
+             RECORDER_PARAMS, "every topic of the contract into a rosbag2 bag (MCAP)"),
 )
+RECORDER = NODES[3]

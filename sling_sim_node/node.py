@@ -43,7 +43,7 @@ class SimNode(Node):
         self.plant = Plant(PlantParams.from_mission(self.mission), ic.state, ic.input_energy)
         self.t0, self.dt, self.k = ic.time, self.mission.control_period, 0
         self.command = (0.0, 0.0)  # held in realtime mode
-        self.rejected = self.clamped = 0
+        self.rejected = self.clamped = self.published = 0
         self.last_problem = ""
         self.state_pub = self.create_publisher(JointState, names.STATE, qos.STREAM)
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, qos.CLOCK)
@@ -65,6 +65,7 @@ class SimNode(Node):
         t = self.now
         self.clock_pub.publish(Clock(clock=convert.stamp(t)))
         self.state_pub.publish(convert.state_message(t, self.plant.measure()))
+        self.published += 1
         self.last_publish = time.monotonic()
 
     def step(self, torque: float, winch_rate: float) -> bool:
@@ -133,7 +134,8 @@ class SimNode(Node):
         array = DiagnosticArray()
         array.header.stamp = convert.stamp(self.now)
         array.status = [convert.status(self.get_name(), level, message, {
-            "sim_time_s": f"{self.now:.9f}", "steps": self.k, "rejected_commands": self.rejected,
+            "sim_time_s": f"{self.now:.9f}", "steps": self.k, "published_states": self.published,
+            "rejected_commands": self.rejected,
             "clamped_commands": self.clamped})]
         self.diag_pub.publish(array)
 

@@ -1,7 +1,7 @@
 """`sling run`: the ROS stack as separate processes, one mission, then a summary.
 
-Starts every node of `sling_ros.nodes.NODES` (the executables `ros2 run`
-starts) on a ROS domain of its own, waits until they have found each other,
+Starts the simulator, controller and supervisor of `sling_ros.nodes.NODES`
+(the executables `ros2 run` starts) on a ROS domain of its own, waits until they have found each other,
 starts the mission, shows sim time and phase, prints the supervisor's summary
 and stops every process by its PID.
 """
@@ -22,7 +22,9 @@ from pathlib import Path
 
 from ..core.errors import SlingError
 from ..core.planner import plan
-from ..nodes import NODES
+from ..nodes import NODES, RECORDER
+
+GRAPH = tuple(spec for spec in NODES if spec is not RECORDER)  # `sling run` does not record yet
 
 EXIT_COMPLETE, EXIT_TRIP, EXIT_STARTUP, EXIT_TIMEOUT = 0, 1, 2, 3
 DOMAINS = range(20, 101)  # ROS_DOMAIN_IDs `sling run` picks from when none is given
@@ -80,7 +82,7 @@ def node_environment(domain: int) -> dict[str, str]:
 def start_nodes(params_path: Path, domain: int, log_dir: Path) -> list[tuple[str, subprocess.Popen]]:
     procs = []
     env = node_environment(domain)
-    for spec in NODES:
+    for spec in GRAPH:
         log = open(log_dir / f"{spec.executable}.log", "w")
         cmd = [executable(spec.executable), "--ros-args", "--params-file", str(params_path)]
         procs.append((spec.executable, subprocess.Popen(cmd, env=env, stdout=log,
@@ -109,7 +111,7 @@ def node_params(ms, mode: str, rtf: float, supervision: dict) -> dict[str, dict]
     mission = mission_parameters(ms)
     extra = {"sling_sim": {"mode": mode, "real_time_factor": float(rtf)},
              "sling_supervisor": {k: v for k, v in supervision.items() if v is not None}}
-    return {spec.name: {**mission, **extra.get(spec.name, {})} for spec in NODES}
+    return {spec.name: {**mission, **extra.get(spec.name, {})} for spec in GRAPH}
 
 
 def _terminate(signum, frame):

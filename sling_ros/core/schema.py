@@ -33,6 +33,8 @@ class Param:
     def range_text(self) -> str:
         if self.choices:
             return "one of " + ", ".join(map(str, self.choices))
+        if self.kind is str:
+            return "any text"
         lo = "(" if self.low_open else "["
         hi = ")" if self.high_open else "]"
         text = f"{lo}{fmt(self.low)}, {fmt(self.high)}{hi}"
@@ -43,7 +45,7 @@ class Param:
         if value is None and self.nullable:
             return None
         if self.kind is str:
-            if not isinstance(value, str) or value not in self.choices:
+            if not isinstance(value, str) or (self.choices and value not in self.choices):
                 raise ConfigError(f"{self.name} = {value!r}: must be {self.range_text()}")
             return value
         # YAML gives ints for whole numbers; bools are ints in Python and are refused.

@@ -17,7 +17,16 @@ RESUME = "sling/resume"
 ABORT = "sling/abort"
 RESET = "sling/reset"
 
-TOPICS = (STATE, COMMAND, CLOCK, DIAGNOSTICS, PHASE, SUPERVISOR_MODE, SUMMARY)
+TOPIC_TYPES = {  # the contract's topics and their message types
+    STATE: "sensor_msgs/msg/JointState",
+    COMMAND: "sensor_msgs/msg/JointState",
+    CLOCK: "rosgraph_msgs/msg/Clock",
+    DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
+    PHASE: "std_msgs/msg/String",
+    SUPERVISOR_MODE: "std_msgs/msg/String",
+    SUMMARY: "std_msgs/msg/String",
+}
+TOPICS = tuple(TOPIC_TYPES)
 SERVICES = (START, HOLD, RESUME, ABORT, RESET)
 
 HUB = "hub"  # revolute: position theta, velocity theta_dot, effort hub torque

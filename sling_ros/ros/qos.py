@@ -16,3 +16,26 @@ DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
 SENSOR = qos_profile_sensor_data
+
+
+def for_topic(topic: str) -> QoSProfile:
+    """The profile the contract offers on one of its topics."""
+    from . import names
+    return {names.STATE: STREAM, names.COMMAND: STREAM, names.CLOCK: CLOCK,
+            names.DIAGNOSTICS: DIAGNOSTICS, names.PHASE: LATCHED, names.SUPERVISOR_MODE: LATCHED,
+            names.SUMMARY: LATCHED}[topic]
+
+
+def to_rosbags(profile: QoSProfile):
+    """An rclpy QoS profile as rosbags records it in a bag's metadata."""
+    from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
+                                    QosReliability, QosTime)
+
+    def duration(d):
+        ns = d.nanoseconds
+        return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+    return Qos(QosHistory(profile.history.value), profile.depth,
+               QosReliability(profile.reliability.value), QosDurability(profile.durability.value),
+               duration(profile.deadline), duration(profile.lifespan),
+               QosLiveliness(profile.liveliness.value), duration(profile.liveliness_lease_duration),
+               profile.avoid_ros_namespace_conventions)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from pathlib import Path
 
 import pytest
 import rclpy
@@ -19,6 +20,7 @@ from sling_ros.core.errors import ConfigError
 from sling_ros.nodes import NODES
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.params import params_file
+from sling_ros.recorder_node import RecorderNode
 from sling_ros.supervisor_node import SupervisorNode
 from sling_control_node.node import ControlNode
 from sling_sim_node.node import SimNode
@@ -26,7 +28,7 @@ from tests.conftest import ROOT, mission
 
 DOCS = ROOT / "msg_docs" / "interfaces.md"
 NODE_CLASSES = {"sling_sim": SimNode, "sling_control": ControlNode,
-                "sling_supervisor": SupervisorNode}
+                "sling_supervisor": SupervisorNode, "sling_recorder": RecorderNode}
 
 
 @pytest.fixture
@@ -44,8 +46,13 @@ def ros(tmp_path):
         rclpy.try_shutdown()
 
 
-def graph_params(**changes):
-    return node_params(mission("lab_tabletop", **changes), "lockstep", 1.0, {})
+def graph_params(bag=None, **changes):
+    """Every node's parameters for the lab mission (the recorder writes to `bag`)."""
+    params = node_params(mission("lab_tabletop", **changes), "lockstep", 1.0, {})
+    params["sling_recorder"] = {**params["sling_sim"], "bag_path": str(bag or "")}
+    for key in ("mode", "real_time_factor"):
+        params["sling_recorder"].pop(key)
+    return params
 
 
 def documented_table(section: str) -> list[list[str]]:
@@ -54,8 +61,8 @@ def documented_table(section: str) -> list[list[str]]:
             for line in text.splitlines() if line.startswith("| `")]
 
 
-def test_msg_docs_names_exactly_what_the_nodes_declare(ros):
-    ros(graph_params())
+def test_msg_docs_names_exactly_what_the_nodes_declare(ros, tmp_path):
+    ros(graph_params(tmp_path / "bag"))
     nodes = [cls() for cls in NODE_CLASSES.values()]
     try:
         topics = {e.topic_name for n in nodes for e in (*n.publishers, *n.subscriptions)
@@ -235,7 +242,7 @@ def test_supervisor_flags_phase_disagreement_and_stale_state(ros):
     try:
         spin_until(ex, lambda: op.triggers[names.START].service_is_ready())
         assert op.call(ex, names.START).success
-        spin_until(ex, lambda: sup.tracker.phase == "deployment")
+        spin_until(ex, lambda: sup.tracker.phase == sup.controller_phase == "deployment")
         op.phase_pub.publish(String(data="initial_spin"))  # as if the controller were wrong
         spin_until(ex, lambda: supervisor_status(op) is not None
                    and "phase disagreement" in supervisor_status(op).message)
@@ -247,3 +254,54 @@ def test_supervisor_flags_phase_disagreement_and_stale_state(ros):
     finally:
         for n in (ctrl, sup, op):
             n.destroy_node()
+
+
+def read_bag(path):
+    from rosbags.highlevel import AnyReader
+
+    from sling_ros.recording import TYPESTORE
+    with AnyReader([Path(path)], default_typestore=TYPESTORE) as reader:
+        return [(c.topic, t, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages()]
+
+
+def test_recorder_has_every_message_of_a_lockstep_mission(ros, tmp_path):
+    ros(graph_params(tmp_path / "bag"))
+    sim, ctrl, sup, rec, op = SimNode(), ControlNode(), SupervisorNode(), RecorderNode(), Operator()
+    ex = SingleThreadedExecutor()
+    for n in (sim, ctrl, sup, rec, op):
+        ex.add_node(n)
+    try:
+        spin_until(ex, lambda: op.triggers[names.START].service_is_ready()
+                   and rec.bag.counts["/sling/joint_states"] > 0)
+        # states offered before the recorder was discovered reached nobody
+        unheard = sim.published - rec.bag.counts["/sling/joint_states"]
+        assert op.call(ex, names.START).success
+        spin_until(ex, lambda: sup.summary_sent, timeout=60.0)
+        for node in (ctrl, sim):  # the graph stops; what was sent must all be in the bag
+            ex.remove_node(node)
+        spin_until(ex, lambda: rec.bag.counts["/sling/joint_states"] == sim.published - unheard
+                   and rec.bag.counts["/sling/joint_commands"] == ctrl.sent
+                   and rec.bag.counts["/sling/mission_summary"] == 1)
+    finally:
+        for n in (sim, ctrl, sup, rec, op):
+            n.destroy_node()  # the recorder closes its bag
+    messages = read_bag(tmp_path / "bag")
+    states = [m for topic, _, m in messages if topic == "/sling/joint_states"]
+    commands = [m for topic, _, m in messages if topic == "/sling/joint_commands"]
+    assert len(states) == sim.published - unheard and len(commands) == ctrl.sent
+    dt = sim.dt
+    stamps = sorted({convert.seconds(m.header.stamp) for m in states})
+    assert stamps == [pytest.approx(sim.t0 + i * dt, abs=1e-9) for i in range(len(stamps))]
+    assert len(stamps) == sim.k + 1  # every step, no gaps
+    assert list(states[-1].name) == list(names.STATE_JOINTS)
+    summaries = [m.data for topic, _, m in messages if topic == "/sling/mission_summary"]
+    assert summaries and '"outcome": "complete"' in summaries[-1]
+    import yaml
+    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())
+    info = meta["rosbag2_bagfile_information"]
+    assert info["version"] == 9 and info["storage_identifier"] == "mcap"
+    assert "sling.mission" in info["custom_data"]
+    qos_of = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
+              for t in info["topics_with_message_count"]}
+    assert qos_of["/sling/joint_states"][0]["history"] == "keep_all"
+    assert qos_of["/sling/phase"][0]["durability"] == "transient_local"

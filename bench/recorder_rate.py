@@ -1,0 +1,99 @@
+"""Benchmark: does the recorder keep up with the state stream? A source process
+(this one) publishes sling states at a paced rate for a while; the recorder
+process records them; after SIGINT the bag is read back and counted.
+
+    .venv/bin/python bench/recorder_rate.py [--rate 1000] [--seconds 60] [--json]
+
+Target (issue 4): 1 kHz for 60 s without losing a message.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--rate", type=float, default=1000.0, help="states per second")
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
+    parser.add_argument("--domain", type=int, default=96)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    os.environ.update(ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    import rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from sling_ros.core.config import load_mission
+    from sling_ros.core.model import Measurement, SlingState
+    from sling_ros.nodes import RECORDER
+    from sling_ros.recording import TYPESTORE
+    from sling_ros.ros import convert, names, qos
+    from sling_ros.ros.params import mission_parameters, params_file
+    from rosbags.highlevel import AnyReader
+
+    tmp = Path(tempfile.mkdtemp(prefix="sling-bench-"))
+    bag = tmp / "bag"
+    params = tmp / "params.yaml"
+    params.write_text(params_file({RECORDER.name: {
+        **mission_parameters(load_mission(ROOT / "config" / "lab_tabletop.yaml")),
+        "bag_path": str(bag), "storage": args.storage}}))
+    proc = subprocess.Popen([str(Path(sys.executable).parent / RECORDER.executable),
+                             "--ros-args", "--params-file", str(params)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    rclpy.init()
+    node = Node("bench_state_source")
+    pub = node.create_publisher(JointState, names.STATE, qos.STREAM)
+    state = Measurement(SlingState(0.0, 3.0, 0.2, 0.0, 0.5, 0.1), 0.01, 0.4, 0.03, 0.04, 0.05, 0.0)
+    try:
+        deadline = time.monotonic() + 30.0
+        while pub.get_subscription_count() < 1:
+            if time.monotonic() > deadline or proc.poll() is not None:
+                raise RuntimeError("recorder not discovered within 30 s")
+            rclpy.spin_once(node, timeout_sec=0.05)
+        period, n = 1.0 / args.rate, int(args.rate * args.seconds)
+        t0 = time.monotonic()
+        for k in range(n):  # paced on the wall clock, catching up after stalls
+            while time.monotonic() < t0 + k * period:
+                pass
+            pub.publish(convert.state_message(k * period, state))
+        wall = time.monotonic() - t0
+        time.sleep(1.0)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    with AnyReader([bag], default_typestore=TYPESTORE) as reader:
+        recorded = sum(c.msgcount for c in reader.connections if c.topic == "/" + names.STATE)
+        files = len(list(bag.glob("*.mcap")) + list(bag.glob("*.db3")))
+    result = {"rate_hz": args.rate, "seconds": args.seconds, "published": n,
+              "achieved_rate_hz": n / wall, "recorded": recorded, "lost": n - recorded,
+              "files": files, "storage": args.storage, "load_average": os.getloadavg()}
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"recorder at {args.rate:g} Hz for {args.seconds:g} s ({args.storage}; "
+              f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f})")
+        print("| published | achieved rate (Hz) | recorded | lost | bag files |")
+        print("|---|---|---|---|---|")
+        print(f"| {n} | {n / wall:.0f} | {recorded} | {n - recorded} | {files} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

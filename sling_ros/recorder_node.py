@@ -1,0 +1,102 @@
+"""sling_recorder_node: every topic of the interface contract (plus `extra_topics`)
+into a rosbag2 bag, from the serialized messages as they arrive. Format version 9
+(Jazzy), MCAP by default; each message stamped with its receive time on the ROS
+clock (sim time under use_sim_time); offered QoS profiles and message
+definitions recorded; the resolved mission kept in the bag's custom data.
+
+The bag is closed file by file every `segment_period` seconds of wall time
+(sling_ros.recording), so a SIGKILL loses at most that much; SIGINT and SIGTERM
+close it cleanly.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from .nodes import RECORDER
+from .recording import SegmentedBag
+from .ros import convert, names, qos
+from .ros.params import declare_checked, declare_mission
+from .ros.runner import run_node
+
+DIAGNOSTICS_PERIOD = 0.5  # s wall
+DISCOVERY_PERIOD = 1.0  # s wall: look for extra topics on the graph
+
+
+def message_class(msgtype: str):
+    package, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+class RecorderNode(Node):
+    def __init__(self):
+        super().__init__(RECORDER.name)
+        mission = declare_mission(self)
+        self.opts = declare_checked(self, RECORDER.params)
+        path = self.opts["bag_path"] or (
+            f"runs/{datetime.now(timezone.utc):%Y%m%dT%H%M%SZ}-recording")
+        self.bag = SegmentedBag(Path(path), self.opts["storage"], {
+            "sling.mission": yaml.safe_dump(mission.to_dict(), sort_keys=False)})
+        self.wanted = [t.strip() for t in self.opts["extra_topics"].split(",") if t.strip()]
+        self.recording: set[str] = set()
+        for topic, msgtype in names.TOPIC_TYPES.items():
+            self.record(topic, msgtype, qos.for_topic(topic))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(self.opts["segment_period"], self.bag.rotate, clock=steady)
+        self.create_timer(DIAGNOSTICS_PERIOD, self.report, clock=steady)
+        if self.wanted:
+            self.create_timer(DISCOVERY_PERIOD, self.discover, clock=steady)
+        self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
+        self.get_logger().info(f"recording to {self.bag.path}")
+
+    def record(self, topic: str, msgtype: str, profile) -> None:
+        resolved = self.resolve_topic_name(topic)
+        if resolved in self.recording:
+            return
+        self.recording.add(resolved)
+        self.bag.add_topic(resolved, msgtype, [qos.to_rosbags(profile)])
+        self.create_subscription(message_class(msgtype), topic,
+                                 lambda raw, t=resolved: self.bag.write(
+                                     t, self.get_clock().now().nanoseconds, raw),
+                                 profile, raw=True)
+
+    def discover(self) -> None:
+        """Subscribe to extra topics once a publisher shows their type and QoS."""
+        for topic in self.wanted:
+            resolved = self.resolve_topic_name(topic)
+            if resolved in self.recording:
+                continue
+            infos = self.get_publishers_info_by_topic(resolved)
+            if infos:
+                msgtype = infos[0].topic_type
+                self.record(topic, msgtype, infos[0].qos_profile)
+
+    def report(self) -> None:
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        values = {f"messages {t}": n for t, n in self.bag.counts.items()}
+        values["bag"] = str(self.bag.path)
+        missing = [t for t in self.wanted if self.resolve_topic_name(t) not in self.recording]
+        level = DiagnosticStatus.WARN if missing else DiagnosticStatus.OK
+        message = f"waiting for {', '.join(missing)}" if missing else "recording"
+        array.status = [convert.status(self.get_name(), level, message, values)]
+        self.diag_pub.publish(array)
+
+    def destroy_node(self):
+        self.bag.close()
+        return super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(RecorderNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
