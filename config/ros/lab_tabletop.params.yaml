@@ -61,3 +61,25 @@ sling_supervisor:
     final_spin_accel: 0.9045340337332909
     deploy_law: "measured"
     initial_length: 0.005
+sling_recorder:
+  ros__parameters:
+    scenario: "B"
+    payload_mass: 0.05
+    hub_radius: 0.1
+    hub_inertia: 0.002
+    final_length: 1.0
+    final_rate: 6.0
+    control_period: 0.01
+    power_limit: .inf
+    torque_limit: 0.1
+    winch_rate_limit: 0.5
+    winch_accel_limit: 5.0
+    deploy_start_rate: 3.0
+    deploy_end_rate: 3.0
+    deploy_angle: 1.5707963267948966
+    beta: 0.5
+    final_spin_accel: 0.9045340337332909
+    deploy_law: "measured"
+    initial_length: 0.005
+    bag_path: ""
+    use_sim_time: True

@@ -61,3 +61,25 @@ sling_supervisor:
     final_spin_accel: 6.251954041004443e-05
     deploy_law: "measured"
     initial_length: 1.0
+sling_recorder:
+  ros__parameters:
+    scenario: "A"
+    payload_mass: 1000.0
+    hub_radius: 500.0
+    hub_inertia: 250000000.0
+    final_length: 20000.0
+    final_rate: 0.05
+    control_period: 5.0
+    power_limit: 5000.0
+    torque_limit: .inf
+    winch_rate_limit: .inf
+    winch_accel_limit: .inf
+    deploy_start_rate: 0.05
+    deploy_end_rate: 0.05
+    deploy_angle: 1.5707963267948966
+    beta: 0.0
+    final_spin_accel: 6.251954041004443e-05
+    deploy_law: "measured"
+    initial_length: 1.0
+    bag_path: ""
+    use_sim_time: True

@@ -188,6 +188,8 @@ def cmd_run(args) -> int:
         print(summary_text(result, f"ROS run ({args.mode}, domain {result['ros_domain_id']}): "
                                    f"scenario {ms.scenario}, {result['steps']} steps, "
                                    f"outcome {result['outcome']}"))
+        if result.get("run_dir"):
+            print(f"  run directory     {result['run_dir']}  (bag: {result['bag_path']})")
         for event in result.get("events", []):
             print(f"  event at {fmt_time(event['t_s'] if event['t_s'] is not None else math.nan):>14}  "
                   f"{event['event']}")
@@ -232,6 +234,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tension-trip", type=float, default=None, metavar="N")
     p.add_argument("--tension-filter-time", type=float, default=None, metavar="SECONDS")
     p.add_argument("--trip-action", choices=("hold", "abort"), default=None)
+    p.add_argument("--no-record", action="store_true",
+                   help="do not record the run (default: a rosbag2 bag in the run directory)")
+    p.add_argument("--runs-dir", default="runs", metavar="DIR",
+                   help="where run directories <UTC time>-<scenario>/ are made")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("params", help="print the ROS params file of a mission (for ros2 run/launch)")
     _mission_args(p)

@@ -18,13 +18,17 @@ import sys
 import tempfile
 import time
 from contextlib import contextmanager
+from datetime import datetime, timezone
 from pathlib import Path
+
+import yaml
 
 from ..core.errors import SlingError
 from ..core.planner import plan
+from ..core.simulate import jsonable
 from ..nodes import NODES, RECORDER
 
-GRAPH = tuple(spec for spec in NODES if spec is not RECORDER)  # `sling run` does not record yet
+DRAIN_TIMEOUT = 30.0  # s for the recorder to take the last messages after the simulator stops
 
 EXIT_COMPLETE, EXIT_TRIP, EXIT_STARTUP, EXIT_TIMEOUT = 0, 1, 2, 3
 DOMAINS = range(20, 101)  # ROS_DOMAIN_IDs `sling run` picks from when none is given
@@ -79,10 +83,15 @@ def node_environment(domain: int) -> dict[str, str]:
     return env
 
 
-def start_nodes(params_path: Path, domain: int, log_dir: Path) -> list[tuple[str, subprocess.Popen]]:
+def graph(record: bool) -> tuple:
+    return tuple(spec for spec in NODES if record or spec is not RECORDER)
+
+
+def start_nodes(specs, params_path: Path, domain: int, log_dir: Path
+                ) -> list[tuple[str, subprocess.Popen]]:
     procs = []
     env = node_environment(domain)
-    for spec in GRAPH:
+    for spec in specs:
         log = open(log_dir / f"{spec.executable}.log", "w")
         cmd = [executable(spec.executable), "--ros-args", "--params-file", str(params_path)]
         procs.append((spec.executable, subprocess.Popen(cmd, env=env, stdout=log,
@@ -106,12 +115,43 @@ def stop_nodes(procs: list[tuple[str, subprocess.Popen]]) -> dict[str, int]:
     return codes
 
 
-def node_params(ms, mode: str, rtf: float, supervision: dict) -> dict[str, dict]:
+def node_params(ms, mode: str, rtf: float, supervision: dict, bag: Path | None = None
+                ) -> dict[str, dict]:
+    """Every node's parameters (the recorder writes to `bag`, by default runs/<UTC time>)."""
     from ..ros.params import mission_parameters
     mission = mission_parameters(ms)
     extra = {"sling_sim": {"mode": mode, "real_time_factor": float(rtf)},
-             "sling_supervisor": {k: v for k, v in supervision.items() if v is not None}}
-    return {spec.name: {**mission, **extra.get(spec.name, {})} for spec in GRAPH}
+             "sling_supervisor": {k: v for k, v in supervision.items() if v is not None},
+             RECORDER.name: {"bag_path": str(bag or ""), "use_sim_time": True}}
+    return {spec.name: {**mission, **extra.get(spec.name, {})} for spec in NODES}
+
+
+def new_run_dir(runs: Path, scenario: str) -> Path:
+    """runs/<UTC timestamp>-<scenario>, made unique within the second."""
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    for n in range(100):
+        path = runs / f"{stamp}-{scenario}" if n == 0 else runs / f"{stamp}-{scenario}-{n}"
+        try:
+            path.mkdir(parents=True)
+            return path
+        except FileExistsError:
+            continue
+    raise RunError(f"cannot make a run directory under {runs}")
+
+
+def _drain(node, procs, seen) -> None:
+    """Stop the controller and the simulator, then wait until the recorder's count of
+    states stays put over two reports: it has taken every message of the run."""
+    import rclpy
+    stop_nodes([(n, p) for n, p in procs if n in ("sling_control_node", "sling_sim_node")])
+    deadline = time.monotonic() + DRAIN_TIMEOUT
+    seen["recorded"].clear()
+    while time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.1)
+        counts = seen["recorded"]
+        if len(counts) >= 3 and counts[-1] == counts[-2]:
+            return
+    raise RunError(f"the recorder did not settle within {DRAIN_TIMEOUT:g} s")
 
 
 def _terminate(signum, frame):
@@ -125,23 +165,32 @@ def run_mission(ms, args, progress) -> tuple[int, dict]:
     pl = plan(ms)
     supervision = {"tension_warn": args.tension_warn, "tension_trip": args.tension_trip,
                    "tension_filter_time": args.tension_filter_time, "trip_action": args.trip_action}
+    run_dir = bag = None
+    if not args.no_record:
+        run_dir = new_run_dir(Path(args.runs_dir), ms.scenario)
+        (run_dir / "mission.yaml").write_text(yaml.safe_dump(ms.to_dict(), sort_keys=False))
+        bag = run_dir / "bag"
+    specs = graph(bag is not None)
     with ros_domain(args.domain) as domain, tempfile.TemporaryDirectory(prefix="sling-run-") as tmp:
-        tmp = Path(tmp)
+        tmp = Path(run_dir or tmp)
         params_path = tmp / "params.yaml"
         params_path.write_text(params_file(node_params(ms, args.mode, args.real_time_factor,
-                                                       supervision)))
-        procs = start_nodes(params_path, domain, tmp)
+                                                       supervision, bag)))
+        procs = start_nodes(specs, params_path, domain, tmp)
         try:
-            code, result = _orchestrate(domain, procs, pl, args, progress, tmp)
+            code, result = _orchestrate(domain, procs, pl, args, progress, bag is not None)
         finally:
             codes = stop_nodes(procs)
         result.update(mode=args.mode, ros_domain_id=domain, node_exit_codes=codes)
+        if run_dir is not None:
+            result.update(run_dir=str(run_dir), bag_path=str(bag))
+            (run_dir / "summary.json").write_text(json.dumps(jsonable(result), indent=2))
         if code == EXIT_STARTUP:
             result["node_logs"] = {n: (tmp / f"{n}.log").read_text()[-2000:] for n, _ in procs}
         return code, result
 
 
-def _orchestrate(domain, procs, pl, args, progress, tmp):
+def _orchestrate(domain, procs, pl, args, progress, recording: bool):
     os.environ.update(node_environment(domain))
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -153,7 +202,7 @@ def _orchestrate(domain, procs, pl, args, progress, tmp):
     rclpy.init(args=[])
     node = Node("sling_run")
     seen = {"summary": None, "phase": "waiting", "mode": None, "sim_time": 0.0,
-            "protection": "ok"}
+            "protection": "ok", "recorded": []}
 
     def on_diag(msg):
         for st in msg.status:
@@ -164,6 +213,8 @@ def _orchestrate(domain, procs, pl, args, progress, tmp):
                 except ValueError:
                     pass
                 seen["protection"] = values.get("protection", "ok")
+            elif st.name.endswith(RECORDER.name):
+                seen["recorded"].append(values.get("messages /" + names.STATE))
 
     node.create_subscription(String, names.SUMMARY, lambda m: seen.update(summary=m.data),
                              qos.LATCHED)
@@ -181,7 +232,7 @@ def _orchestrate(domain, procs, pl, args, progress, tmp):
                 return EXIT_STARTUP, {"error": f"node(s) ended during start-up: {dead}"}
             ready = (start.service_is_ready() and seen["mode"] is not None
                      and node.count_publishers(names.STATE) >= 1
-                     and node.count_subscribers(names.STATE) >= 2
+                     and node.count_subscribers(names.STATE) >= 2 + recording
                      and node.count_publishers(names.COMMAND) >= 1
                      and node.count_subscribers(names.COMMAND) >= 1)
             if ready:
@@ -213,6 +264,8 @@ def _orchestrate(domain, procs, pl, args, progress, tmp):
                                                f"{seen['phase']})"}
         summary = json.loads(seen["summary"])
         summary["mission_wall_s"] = wall = time.monotonic() - started  # start to summary
+        if recording:
+            _drain(node, procs, seen)
         summary["step_rate_hz"] = summary["steps"] / wall if wall > 0 else math.nan
         code = EXIT_COMPLETE if summary.get("outcome") == "complete" else EXIT_TRIP
         return code, summary

@@ -48,11 +48,7 @@ def ros(tmp_path):
 
 def graph_params(bag=None, **changes):
     """Every node's parameters for the lab mission (the recorder writes to `bag`)."""
-    params = node_params(mission("lab_tabletop", **changes), "lockstep", 1.0, {})
-    params["sling_recorder"] = {**params["sling_sim"], "bag_path": str(bag or "")}
-    for key in ("mode", "real_time_factor"):
-        params["sling_recorder"].pop(key)
-    return params
+    return node_params(mission("lab_tabletop", **changes), "lockstep", 1.0, {}, bag)
 
 
 def documented_table(section: str) -> list[list[str]]:

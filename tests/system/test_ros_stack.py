@@ -11,12 +11,16 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import CONFIG, closed_loop
+from sling_ros.core.config import load_mission
+from tests.conftest import CONFIG, closed_loop, mission
+from tests.ros.test_nodes import read_bag
 
 SLING = str(Path(sys.executable).parent / "sling")
 
 
 def sling_run(config: str, *args: str, timeout: float = 300.0) -> tuple[int, dict]:
+    if "--runs-dir" not in args:
+        args = ("--no-record", *args)
     out = subprocess.run([SLING, "run", "--config", str(CONFIG / f"{config}.yaml"), "--json",
                           "--timeout", str(timeout - 30), *args],
                          capture_output=True, text=True, timeout=timeout)
@@ -36,10 +40,22 @@ def assert_same_as_offline(result: dict, name: str):
     return offline
 
 
-def test_lockstep_fig4_reproduces_the_offline_run_and_the_paper():
-    code, result = sling_run("paper_fig4")
+def test_lockstep_fig4_reproduces_the_offline_run_and_the_paper_and_is_recorded(tmp_path):
+    code, result = sling_run("paper_fig4", "--runs-dir", str(tmp_path))
     assert code == 0 and result["outcome"] == "complete" and result["mode"] == "lockstep"
     assert set(result["node_exit_codes"].values()) == {0}
+    run_dir = Path(result["run_dir"])
+    assert run_dir.parent == tmp_path and run_dir.name.endswith("-A")
+    assert json.loads((run_dir / "summary.json").read_text())["steps"] == result["steps"]
+    assert load_mission(run_dir / "mission.yaml") == mission("paper_fig4")
+    messages = read_bag(result["bag_path"])
+    stamps = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+              for topic, _, m in messages if topic == "/sling/joint_states"}
+    # every step of the run, through the end of the mission, without a gap
+    assert set(range(0, (result["steps"] + 1) * 10**9, 10**9)) <= stamps
+    answered = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+                for topic, _, m in messages if topic == "/sling/joint_commands"}
+    assert stamps - {max(stamps)} <= answered <= stamps  # all answered, but maybe the last
     assert_same_as_offline(result, "paper_fig4")
     assert result["steps"] == closed_loop("paper_fig4").steps
     deployment = next(p for p in result["phases"] if p["name"] == "deployment")
