@@ -9,9 +9,9 @@ sling_sim:
     final_rate: 6.0
     control_period: 0.01
     power_limit: .inf
-    torque_limit: 0.1
+    torque_limit: .inf
     winch_rate_limit: 0.5
-    winch_accel_limit: 5.0
+    winch_accel_limit: .inf
     deploy_start_rate: 3.0
     deploy_end_rate: 3.0
     deploy_angle: 1.5707963267948966
@@ -31,9 +31,9 @@ sling_control:
     final_rate: 6.0
     control_period: 0.01
     power_limit: .inf
-    torque_limit: 0.1
+    torque_limit: .inf
     winch_rate_limit: 0.5
-    winch_accel_limit: 5.0
+    winch_accel_limit: .inf
     deploy_start_rate: 3.0
     deploy_end_rate: 3.0
     deploy_angle: 1.5707963267948966
@@ -51,9 +51,9 @@ sling_supervisor:
     final_rate: 6.0
     control_period: 0.01
     power_limit: .inf
-    torque_limit: 0.1
+    torque_limit: .inf
     winch_rate_limit: 0.5
-    winch_accel_limit: 5.0
+    winch_accel_limit: .inf
     deploy_start_rate: 3.0
     deploy_end_rate: 3.0
     deploy_angle: 1.5707963267948966
@@ -71,9 +71,9 @@ sling_recorder:
     final_rate: 6.0
     control_period: 0.01
     power_limit: .inf
-    torque_limit: 0.1
+    torque_limit: .inf
     winch_rate_limit: 0.5
-    winch_accel_limit: 5.0
+    winch_accel_limit: .inf
     deploy_start_rate: 3.0
     deploy_end_rate: 3.0
     deploy_angle: 1.5707963267948966

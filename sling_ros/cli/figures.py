@@ -55,8 +55,9 @@ def plot_mission(series: dict, phases: list[dict], path: str | Path, title: str 
             if reference is not None:
                 rt = reference["t"] * scale
                 ax.plot(rt, fn(reference), "--", color="C3", lw=1.0, label="offline prediction")
-            if nominal:
+            if nominal and nominal in series:
                 ax.plot(t, np.degrees(series[nominal]), ":", color="k", lw=1.0, label="nominal")
+            if (nominal and nominal in series) or reference is not None:
                 ax.legend(loc="best", fontsize=8)
     ax = axes[2, 0]
     ax.plot(t, series["tension"] * ten_scale, color="C0", lw=1.2, label="tension")

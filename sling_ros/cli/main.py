@@ -4,6 +4,7 @@
     sling simulate --config FILE [--set key=value]... [--json] [--continuous]
                    [--extend SECONDS] [--plot FILE.png] [--csv FILE]
     sling run      --config FILE [--set key=value]... [--json] [--mode lockstep|realtime]
+    sling report   RUN_OR_BAG [--out DIR] [--compare] [--json]
     sling params   --config FILE [--set key=value]...    (a ROS params file)
 """
 from __future__ import annotations
@@ -196,6 +197,22 @@ def cmd_run(args) -> int:
     return code
 
 
+def cmd_report(args) -> int:
+    from .report import report
+    result = report(Path(args.run), Path(args.out) if args.out else None, args.compare)
+    if args.json:
+        print_json(result)
+        return 0
+    s = result["summary"]
+    print(summary_text(s, f"Report of {result['bag_path']}: scenario {s['scenario']}"))
+    for name, d in result.get("differences", {}).items():
+        print(f"  {name:<28} run {d['run']:<14.6g} offline {d['offline']:<14.6g} "
+              f"difference {d['difference']:.3g}")
+    for path in result["files"]:
+        print(f"  wrote {path}")
+    return 0
+
+
 def cmd_params(args) -> int:
     """The ROS params file of a mission (every node, every key resolved)."""
     from ..ros.params import params_file
@@ -239,6 +256,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs-dir", default="runs", metavar="DIR",
                    help="where run directories <UTC time>-<scenario>/ are made")
     p.set_defaults(func=cmd_run)
+    p = sub.add_parser("report", help="figures and summary of a recorded run (a run directory "
+                                      "or a bag)")
+    p.add_argument("run", metavar="RUN_OR_BAG")
+    p.add_argument("--out", metavar="DIR", help="where to write (default: RUN/report)")
+    p.add_argument("--compare", action="store_true",
+                   help="overlay the offline prediction and report the differences")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_report)
     p = sub.add_parser("params", help="print the ROS params file of a mission (for ros2 run/launch)")
     _mission_args(p)
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")

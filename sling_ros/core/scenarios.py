@@ -23,6 +23,10 @@ COMPLETE = "complete"  # the phase name once every phase has ended (holding fina
 ABORTED = "aborted"  # the phase name after an abort: winch stopped, hub torque zero, for good
 LENGTH_TOL = 1e-9  # deployment ends within this fraction of final_length
 RATE_TOL = 1e-6  # a power-limited spin ends within this fraction of its target rate
+# Fraction of a tracking error (hub rate, tether length) removed per control period,
+# on top of the schedule's feedforward. Deadbeat (1) would ring once commands arrive a
+# period late, as they do in realtime mode or on hardware with latency.
+FEEDBACK_GAIN = 0.5
 
 
 # ------------------------------------------------------------------ hub laws
@@ -233,11 +237,11 @@ class Command(NamedTuple):
 class MissionController:
     """The sampled controller: one `command(t, state)` per control period.
 
-    Hub: a prescribed rate profile is realised by inverse dynamics with deadbeat
-    rate feedback (the torque that reaches w(tau + dt) at the end of the step);
-    constant power uses P/theta_dot. Winch: a length schedule is tracked by the
-    rate that reaches L(tau + dt) at the end of the step; a feedback law is
-    evaluated on the measured state. The winch never reels past final_length.
+    Hub: a prescribed rate profile is realised by inverse dynamics over the step
+    (the profile's change as feedforward, plus FEEDBACK_GAIN of the rate error);
+    constant power uses P/theta_dot. Winch: a length schedule is tracked the same
+    way; a feedback law is evaluated on the measured state. The winch never reels
+    past final_length.
     """
 
     def __init__(self, ms: Mission, pl: Plan | None = None):
@@ -316,7 +320,8 @@ class MissionController:
         dt, lf, p = self.dt, self.mission.final_length, self.params
         # Winch first: the hub's inverse dynamics depend on the rate it will reel at.
         if isinstance(ph.winch, WinchSchedule):
-            u = (ph.winch.length(tau + dt) - s.length) / dt
+            length = ph.winch.length
+            u = (length(tau + dt) - length(tau) + FEEDBACK_GAIN * (length(tau) - s.length)) / dt
         else:
             u = ph.winch.rate(tau, s)
         gap = lf - s.length
@@ -324,7 +329,9 @@ class MissionController:
         if math.isfinite(p.winch_accel_limit):  # brake in time to stop at final_length
             u = min(u, math.sqrt(2.0 * p.winch_accel_limit * max(gap, 0.0)))
         if isinstance(ph.hub, HubProfile):
-            torque = self._torque_reaching(s, u, ph.hub.rate(tau + dt))
+            rate = ph.hub.rate
+            torque = self._torque_reaching(
+                s, u, rate(tau + dt) - (1.0 - FEEDBACK_GAIN) * (rate(tau) - s.theta_dot))
         else:
             torque = laws.power_torque(ph.hub.power, s.theta_dot)
             if self._may_pass(s, torque, ph.hub.cap):  # land on the cap instead of passing it

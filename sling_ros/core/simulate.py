@@ -144,7 +144,7 @@ def summarize(ms: Mission, pl: Plan, series: dict[str, np.ndarray],
 
 
 # ------------------------------------------------------------- continuous reference
-def _continuous_rhs(params: PlantParams, ph: Phase, t_start: float):
+def _continuous_rhs(params: PlantParams, ph: Phase, t_start: float, period: float):
     """Right-hand side of y = (theta, theta_dot, phi, phi_dot, L, E_in, E_brake) in one phase.
 
     The winch rate is an algebraic function of (tau, state); L_ddot, needed by the hub
@@ -163,12 +163,9 @@ def _continuous_rhs(params: PlantParams, ph: Phase, t_start: float):
 
     def hub(tau, s, lacc):
         """(torque, theta_ddot) of the hub law."""
-        if isinstance(ph.hub, HubProfile):
-            target = ph.hub.rate(tau)
-            if abs(s.theta_dot - target) <= 1e-9 * max(abs(target), 1e-12):
-                torque = hub_torque_for(params, s, ph.hub.accel(tau), lacc)
-            else:  # catching up with the profile (torque-limited spin): full torque
-                torque = math.copysign(math.inf, target - s.theta_dot)
+        if isinstance(ph.hub, HubProfile):  # the profile, and a rate error decaying at 1/period
+            correction = (ph.hub.rate(tau) - s.theta_dot) / period
+            torque = hub_torque_for(params, s, ph.hub.accel(tau) + correction, lacc)
         else:
             torque = ph.hub.power / s.theta_dot
         torque = max(-params.torque_limit, min(params.torque_limit, torque))
@@ -238,7 +235,7 @@ def simulate_continuous(ms: Mission, extend: float = 0.0, rtol: float = 1e-10,
         index += 1
         if ph.done(0.0, s, lf) and ph.name != COMPLETE:
             continue
-        rhs, evaluate = _continuous_rhs(params, ph, t)
+        rhs, evaluate = _continuous_rhs(params, ph, t, ms.control_period)
         reeling = evaluate(t, y)[0]  # an ideal winch steps to the phase's rate: book the impulse
         y[6] += kinetic_energy(params, s) - kinetic_energy(params, reeling)
         s = reeling
@@ -248,7 +245,12 @@ def simulate_continuous(ms: Mission, extend: float = 0.0, rtol: float = 1e-10,
             events = None
         else:
             t_end = t_limit
-            target = {"length": lambda tt, yy: yy[4] - value + LENGTH_TOL * lf,
+            # A schedule ends when its nominal length does: integration error must not
+            # leave the state a hair short of final_length, waiting forever.
+            schedule = ph.winch.length if isinstance(ph.winch, WinchSchedule) else None
+            target = {"length": lambda tt, yy, t0=t: max(
+                          yy[4], schedule(tt - t0) if schedule else -math.inf)
+                      - value + LENGTH_TOL * lf,
                       "rate": lambda tt, yy: yy[1] - value * (1.0 - RATE_TOL),
                       "time": lambda tt, yy, t0=t: tt - t0 - value}[kind]
             target.terminal, target.direction = True, 1

@@ -133,7 +133,7 @@ def spin_until(executor, condition, timeout=10.0):
 
 
 def test_simulator_rejects_nan_and_steps_on_the_answering_command(ros):
-    ros(graph_params())
+    ros(graph_params(torque_limit=0.1))
     sim, probe = SimNode(), Probe()
     ex = SingleThreadedExecutor()
     ex.add_node(sim)

@@ -101,8 +101,7 @@ def test_eq28_is_the_limit_of_eq26():
 @pytest.mark.parametrize("name,extend", [("paper_fig2", 2000.0), ("paper_fig4", 0.0),
                                          ("lab_tabletop", 0.0)])
 def test_sampled_run_converges_to_the_continuous_reference(name, extend):
-    changes = {"winch_accel_limit": math.inf} if name == "lab_tabletop" else {}
-    ms = mission(name, **changes)
+    ms = mission(name)
     ref = simulate_continuous(ms, extend=extend, samples_per_period=8)  # peaks between samples
     fine = simulate(ms.replace(control_period=ms.control_period / 4), extend=extend)
     coarse = simulate(ms, extend=extend)
