@@ -21,7 +21,7 @@ def _time_axis(t: np.ndarray) -> tuple[np.ndarray, str]:
 def plot_mission(series: dict, phases: list[dict], path: str | Path, title: str = "",
                  tension_limits: dict | None = None, reference: dict | None = None) -> Path:
     """Write the six-panel figure: tether angle, length, deployment rate, hub rate,
-    tension (with nominal and any supervisor limits), energy; phases shaded.
+    tension (with any supervisor limits), energy and motor power; phases shaded.
 
     `reference` is an optional second series (same keys) drawn dashed, e.g. the
     offline prediction next to a recorded run.
@@ -74,7 +74,12 @@ def plot_mission(series: dict, phases: list[dict], path: str | Path, title: str 
                                ("input_energy", "C2", "motor input ∫τθ̇dt"),
                                ("braking_energy", "C3", "tether braking ∫T L̇ dt")):
         ax.plot(t, series[key] * e_scale, color=colour, lw=1.2, label=label)
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(loc="upper left", fontsize=8)
+    if "power" in series:  # motor power on its own axis
+        twin = ax.twinx()
+        p_scale, p_unit = (1e-3, "kW") if np.max(np.abs(series["power"])) > 2e3 else (1.0, "W")
+        twin.plot(t, series["power"] * p_scale, color="C7", lw=0.8, alpha=0.7)
+        twin.set_ylabel(f"motor power ({p_unit}, grey)")
     for ax in axes[-1]:
         ax.set_xlabel(tlabel)
     handles = [matplotlib.patches.Patch(color=c, label=n) for n, c in PHASE_COLOURS.items()

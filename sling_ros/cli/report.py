@@ -91,6 +91,7 @@ def report(path: Path, out: Path | None, compare: bool) -> dict:
     bag, run_dir = locate(path)
     mission, samples, live = read_run(bag)
     measured, summary = measure(mission, samples)
+    summary["steps"] = len(measured.rows) - 1  # as the supervisor counts them
     out = out or ((run_dir or bag.parent) / "report")
     out.mkdir(parents=True, exist_ok=True)
     series = measured.series()

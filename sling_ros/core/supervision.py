@@ -134,6 +134,7 @@ class MeasuredRun:
         return {"t": t, "theta": states[:, 0], "theta_dot": states[:, 1], "phi": states[:, 2],
                 "phi_dot": states[:, 3], "length": states[:, 4], "length_rate": states[:, 5],
                 "torque": np.array([r[2] for r in self.rows]),
+                "power": np.array([r[2] for r in self.rows]) * states[:, 1],
                 "tension": np.array([r[3] for r in self.rows]),
                 "kinetic_energy": ke, "input_energy": e_in,
                 "braking_energy": e_in - ke}

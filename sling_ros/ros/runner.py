@@ -26,6 +26,10 @@ def run_node(make: Callable[[], Node], args: list[str] | None = None) -> int:
         name = node.get_name() if node else (sys.argv[0].rsplit("/", 1)[-1])
         print(f"{name}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_CONFIG
+    except Exception:
+        if rclpy.ok():
+            raise
+        # a signal shut the context down while a callback was publishing: a clean stop
     finally:
         if node is not None:
             node.destroy_node()

@@ -1,0 +1,70 @@
+"""`sling report` on a recorded run: its numbers equal the live summary; bad
+input (an empty directory, a non-bag file, a truncated bag) fails clearly."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.system.test_ros_stack import sling_run
+
+SLING = str(Path(sys.executable).parent / "sling")
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    runs = tmp_path_factory.mktemp("runs")
+    code, result = sling_run("lab_tabletop", "--runs-dir", str(runs), timeout=120.0)
+    assert code == 0, result
+    return result
+
+
+def report(*args, check=True):
+    out = subprocess.run([SLING, "report", *map(str, args)], capture_output=True, text=True,
+                         timeout=120)
+    if check:
+        assert out.returncode == 0, out.stderr
+    return out
+
+
+def test_report_equals_the_live_summary(recorded, tmp_path):
+    out = json.loads(report(recorded["run_dir"], "--json", "--compare", "--out", tmp_path).stdout)
+    got = out["summary"]
+    for key in ("mission_time_s", "peak_tension_N", "peak_tension_time_s", "steps",
+                "final_kinetic_energy_J", "input_energy_J", "tether_braking_energy_J"):
+        assert got[key] == recorded[key], key
+    assert got["phases"] == recorded["phases"]
+    assert out["live_outcome"] == "complete" and out["supervisor_events"]
+    assert out["differences"]["peak_tension_N"]["difference"] == pytest.approx(0.0, abs=1e-12)
+    for name in ("mission.png", "summary.md", "summary.json"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert "| deployment |" in (tmp_path / "summary.md").read_text()
+
+
+def test_report_of_the_bag_alone(recorded, tmp_path):
+    out = json.loads(report(recorded["bag_path"], "--json", "--out", tmp_path).stdout)
+    assert out["summary"]["peak_tension_N"] == recorded["peak_tension_N"]
+
+
+@pytest.mark.parametrize("make,words", [
+    (lambda d: d, ["neither a run directory", "no metadata.yaml"]),
+    (lambda d: (d / "notes.txt").write_text("hello") and d / "notes.txt", ["a file, not"]),
+    (lambda d: d / "missing", ["no such file or directory"]),
+])
+def test_report_refuses_what_is_not_a_run(tmp_path, make, words):
+    out = report(make(tmp_path), check=False)
+    assert out.returncode == 2 and out.stdout == ""
+    for w in words:
+        assert w in out.stderr, out.stderr
+
+
+def test_report_refuses_a_truncated_bag(recorded, tmp_path):
+    bag = tmp_path / "bag"
+    subprocess.run(["cp", "-r", recorded["bag_path"], str(bag)], check=True)
+    segment = sorted(bag.glob("*.mcap"))[0]
+    segment.write_bytes(segment.read_bytes()[: segment.stat().st_size // 2])
+    out = report(bag, check=False)
+    assert out.returncode == 2 and "cannot read the bag" in out.stderr, out.stderr
