@@ -9,10 +9,9 @@ import sys
 
 from setuptools import find_packages, setup
 
-PACKAGE = "sling_ros"
 ROOT = Path(__file__).parent
 sys.path.insert(0, str(ROOT))
-from sling_ros.nodes import NODES  # noqa: E402  (the node list, without rclpy)
+from sling_ros.nodes import NODES, PACKAGE  # noqa: E402  (the node list, without rclpy)
 
 
 def data_files():

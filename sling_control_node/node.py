@@ -14,12 +14,12 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from sling_ros.core.scenarios import MissionController
-from sling_ros.nodes import NODES
+from sling_ros.nodes import CONTROLLER
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.params import declare_mission
 from sling_ros.ros.runner import run_node
 
-SPEC = NODES[1]
+SPEC = CONTROLLER
 
 
 class ControlNode(Node):

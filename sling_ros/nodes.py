@@ -62,4 +62,5 @@ NODES = (
     NodeSpec("sling_recorder_node", "sling_ros.recorder_node:main", "sling_recorder",
              RECORDER_PARAMS, "every topic of the contract into a rosbag2 bag (MCAP)"),
 )
-RECORDER = NODES[3]
+SIM, CONTROLLER, SUPERVISOR, RECORDER = NODES
+PACKAGE = "sling_ros"  # the ament package: executables in lib/sling_ros

@@ -22,12 +22,12 @@ from .core.planner import plan
 from .core.scenarios import ABORTED, COMPLETE
 from .core.simulate import jsonable
 from .core.supervision import MeasuredRun, PhaseTracker, TensionLimits, TensionMonitor
-from .nodes import NODES
+from .nodes import SUPERVISOR
 from .ros import convert, names, qos
 from .ros.params import declare_checked, declare_mission
 from .ros.runner import run_node
 
-SPEC = NODES[2]
+SPEC = SUPERVISOR
 DIAGNOSTICS_PERIOD = 0.5  # s wall
 
 

@@ -22,12 +22,12 @@ from sling_ros.core.errors import CommandError
 from sling_ros.core.model import Plant, PlantParams
 from sling_ros.core.scenarios import initial_conditions
 from sling_ros.core.simulate import nanoseconds, sample_time
-from sling_ros.nodes import NODES
+from sling_ros.nodes import SIM
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.params import declare_checked, declare_mission
 from sling_ros.ros.runner import run_node
 
-SPEC = NODES[0]
+SPEC = SIM
 RESEND_PERIOD = 0.25  # s wall: re-offer an unanswered lockstep state (discovery, late peers)
 REALTIME_TICK = 0.005  # s wall between realtime pacing ticks
 MAX_STEPS_PER_TICK = 500  # realtime: beyond this the sim falls behind (and reports it)

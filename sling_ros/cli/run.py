@@ -26,7 +26,7 @@ import yaml
 from ..core.errors import SlingError
 from ..core.planner import plan
 from ..core.simulate import jsonable
-from ..nodes import NODES, RECORDER
+from ..nodes import CONTROLLER, NODES, PACKAGE, RECORDER, SIM, SUPERVISOR
 
 DRAIN_TIMEOUT = 30.0  # s for the recorder to take the last messages after the simulator stops
 
@@ -71,7 +71,7 @@ def executable(name: str) -> str:
     if found:
         return found
     for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        candidate = Path(prefix) / "lib" / "sling_ros" / name
+        candidate = Path(prefix) / "lib" / PACKAGE / name
         if prefix and candidate.exists():
             return str(candidate)
     raise RunError(f"executable {name!r} not found (install the package: pip install -e .)")
@@ -120,8 +120,8 @@ def node_params(ms, mode: str, rtf: float, supervision: dict, bag: Path | None =
     """Every node's parameters (the recorder writes to `bag`, by default runs/<UTC time>)."""
     from ..ros.params import mission_parameters
     mission = mission_parameters(ms)
-    extra = {"sling_sim": {"mode": mode, "real_time_factor": float(rtf)},
-             "sling_supervisor": {k: v for k, v in supervision.items() if v is not None},
+    extra = {SIM.name: {"mode": mode, "real_time_factor": float(rtf)},
+             SUPERVISOR.name: {k: v for k, v in supervision.items() if v is not None},
              RECORDER.name: {"bag_path": str(bag or ""), "use_sim_time": True}}
     return {spec.name: {**mission, **extra.get(spec.name, {})} for spec in NODES}
 
@@ -143,7 +143,7 @@ def _drain(node, procs, seen) -> None:
     """Stop the controller and the simulator, then wait until the recorder's count of
     states stays put over two reports: it has taken every message of the run."""
     import rclpy
-    stop_nodes([(n, p) for n, p in procs if n in ("sling_control_node", "sling_sim_node")])
+    stop_nodes([(n, p) for n, p in procs if n in (CONTROLLER.executable, SIM.executable)])
     deadline = time.monotonic() + DRAIN_TIMEOUT
     seen["recorded"].clear()
     while time.monotonic() < deadline:
@@ -207,7 +207,7 @@ def _orchestrate(domain, procs, pl, args, progress, recording: bool):
     def on_diag(msg):
         for st in msg.status:
             values = {kv.key: kv.value for kv in st.values}
-            if st.name.endswith("sling_supervisor"):
+            if st.name.endswith(SUPERVISOR.name):
                 try:
                     seen["sim_time"] = float(values.get("sim_time_s", "nan"))
                 except ValueError:
