@@ -269,6 +269,9 @@ def test_recorder_has_every_message_of_a_lockstep_mission(ros, tmp_path):
     try:
         spin_until(ex, lambda: op.triggers[names.START].service_is_ready()
                    and rec.bag.counts["/sling/joint_states"] > 0)
+        topics = ["/" + t.lstrip("/") for t in names.TOPICS]
+        advertised = {t: str(info.topic_type_hash) for t in topics
+                      for info in rec.get_publishers_info_by_topic(t)[:1]}
         # states offered before the recorder was discovered reached nobody
         unheard = sim.published - rec.bag.counts["/sling/joint_states"]
         assert op.call(ex, names.START).success
@@ -299,5 +302,9 @@ def test_recorder_has_every_message_of_a_lockstep_mission(ros, tmp_path):
     assert "sling.mission" in info["custom_data"]
     qos_of = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
               for t in info["topics_with_message_count"]}
+    hashes = {t["topic_metadata"]["name"]: t["topic_metadata"]["type_description_hash"]
+              for t in info["topics_with_message_count"]}
+    # the bag's type hashes are the ones the publishers advertise (what rosbag2 checks)
+    assert len(advertised) >= 5 and all(hashes[t] == h for t, h in advertised.items())
     assert qos_of["/sling/joint_states"][0]["history"] == "keep_all"
     assert qos_of["/sling/phase"][0]["durability"] == "transient_local"
