@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -38,6 +37,7 @@ def main() -> int:
     from sling_ros.core.config import load_mission
     from sling_ros.core.model import Measurement, SlingState
     from sling_ros.nodes import RECORDER
+    from sling_ros.cli.run import stop_nodes
     from sling_ros.recording import TYPESTORE
     from sling_ros.ros import convert, names, qos
     from sling_ros.ros.params import mission_parameters, params_file
@@ -62,6 +62,9 @@ def main() -> int:
             if time.monotonic() > deadline or proc.poll() is not None:
                 raise RuntimeError("recorder not discovered within 30 s")
             rclpy.spin_once(node, timeout_sec=0.05)
+        # Matching is seen from this side first; samples sent before the recorder's side
+        # has matched too are lost to discovery, not to the recorder: let it settle.
+        time.sleep(1.0)
         period, n = 1.0 / args.rate, int(args.rate * args.seconds)
         t0 = time.monotonic()
         for k in range(n):  # paced on the wall clock, catching up after stalls
@@ -73,11 +76,7 @@ def main() -> int:
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_nodes([("recorder", proc)])  # SIGINT, then SIGKILL after a grace
     with AnyReader([bag], default_typestore=TYPESTORE) as reader:
         recorded = sum(c.msgcount for c in reader.connections if c.topic == "/" + names.STATE)
         files = len(list(bag.glob("*.mcap")) + list(bag.glob("*.db3")))

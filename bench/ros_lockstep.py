@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import statistics
 import subprocess
 import sys
@@ -62,6 +61,7 @@ def pingpong(domain: int, n: int, warmup: int = 300, timeout: float = 60.0) -> f
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
+    from sling_ros.cli.run import stop_nodes
     from sling_ros.core.model import Measurement, SlingState
     from sling_ros.ros import convert, names, qos
     proc = subprocess.Popen([sys.executable, __file__, "_echo", str(domain)], env=os.environ)
@@ -90,11 +90,7 @@ def pingpong(domain: int, n: int, warmup: int = 300, timeout: float = 60.0) -> f
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_nodes([("echo", proc)])  # SIGINT, then SIGKILL after a grace
 
 
 def sling_run(config: str, domain: int, timeout: float) -> tuple[float, dict]:

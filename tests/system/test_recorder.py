@@ -46,6 +46,7 @@ def recorder(tmp_path):
             while pub.get_subscription_count() < 1:
                 assert time.monotonic() < deadline and proc.poll() is None, "recorder not found"
                 rclpy.spin_once(node, timeout_sec=0.05)
+            time.sleep(1.0)  # the recorder's side of the match may come later: let it settle
             yield pub, proc, bag
         finally:
             node.destroy_node()
