@@ -46,7 +46,7 @@ class SimNode(Node):
         self.rejected = self.clamped = self.published = 0
         self.last_problem = ""
         self.state_pub = self.create_publisher(JointState, names.STATE, qos.STREAM)
-        self.clock_pub = self.create_publisher(Clock, names.CLOCK, qos.CLOCK)
+        self.clock_pub = self.create_publisher(Clock, names.CLOCK, qos.STREAM)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
         self.create_subscription(JointState, names.COMMAND, self.on_command, qos.STREAM)
         self.last_publish = 0.0

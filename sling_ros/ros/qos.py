@@ -2,16 +2,16 @@
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
 
-# State and commands: reliable and keep-all, so a reader that falls behind (the
-# supervisor on a loaded machine) slows the lockstep down instead of losing samples.
+# State, commands and /clock: reliable and keep-all, so a reader that falls behind
+# (the supervisor on a loaded machine, the recorder closing a file) slows the
+# lockstep down instead of losing samples. rclpy's own /clock subscription is
+# best-effort, depth 1, which this profile serves without blocking.
 STREAM = QoSProfile(history=HistoryPolicy.KEEP_ALL,
                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 # Phase, supervisor mode, mission summary: the last value reaches late joiners.
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                   reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
@@ -21,7 +21,7 @@ SENSOR = qos_profile_sensor_data
 def for_topic(topic: str) -> QoSProfile:
     """The profile the contract offers on one of its topics."""
     from . import names
-    return {names.STATE: STREAM, names.COMMAND: STREAM, names.CLOCK: CLOCK,
+    return {names.STATE: STREAM, names.COMMAND: STREAM, names.CLOCK: STREAM,
             names.DIAGNOSTICS: DIAGNOSTICS, names.PHASE: LATCHED, names.SUPERVISOR_MODE: LATCHED,
             names.SUMMARY: LATCHED}[topic]
 
