@@ -47,7 +47,9 @@ setup(
     ],
     extras_require={
         "test": ["pytest==9.2.0", "pytest-timeout==2.4.0", "sympy==1.14.0",
-                 "colcon-common-extensions==0.3.0", "colcon-core==0.21.3"],
+                 "colcon-common-extensions==0.3.0", "colcon-core==0.21.3",
+                 # an MCAP reader independent of rosbags, the library rosbag2's MCAP plugin uses
+                 "mcap==1.6.0", "mcap-ros2-support==0.6.0"],
     },
     entry_points={
         "console_scripts": ["sling = sling_ros.cli.main:main"]

@@ -1,6 +1,8 @@
 """Benchmark: does the recorder keep up with the state stream? A source process
 (this one) publishes sling states at a paced rate for a while; the recorder
-process records them; after SIGINT the bag is read back and counted.
+process records them; after SIGINT the bag is read back and counted. Each state's
+stamp is its publish time on the system clock, so the bag's receive times give
+the recording latency (a recorder stalled by a file rotation shows here).
 
     .venv/bin/python bench/recorder_rate.py [--rate 1000] [--seconds 60] [--json]
 
@@ -30,6 +32,7 @@ def main() -> int:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     os.environ.update(ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    import numpy as np
     import rclpy
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
@@ -70,7 +73,7 @@ def main() -> int:
         for k in range(n):  # paced on the wall clock, catching up after stalls
             while time.monotonic() < t0 + k * period:
                 pass
-            pub.publish(convert.state_message(k * period, state))
+            pub.publish(convert.state_message(time.time(), state))
         wall = time.monotonic() - t0
         time.sleep(1.0)
     finally:
@@ -78,19 +81,27 @@ def main() -> int:
         rclpy.try_shutdown()
         stop_nodes([("recorder", proc)])  # SIGINT, then SIGKILL after a grace
     with AnyReader([bag], default_typestore=TYPESTORE) as reader:
-        recorded = sum(c.msgcount for c in reader.connections if c.topic == "/" + names.STATE)
+        states = [c for c in reader.connections if c.topic == "/" + names.STATE]
+        stamps = [(t, reader.deserialize(raw, c.msgtype).header.stamp)
+                  for c, t, raw in reader.messages(connections=states)]
+        latency_ms = np.array([(t - s.sec * 10**9 - s.nanosec) / 1e6 for t, s in stamps])
         files = len(list(bag.glob("*.mcap")) + list(bag.glob("*.db3")))
+    recorded = len(latency_ms)
+    p50, p99, worst = np.percentile(latency_ms, [50, 99, 100]) if recorded else (np.nan,) * 3
     result = {"rate_hz": args.rate, "seconds": args.seconds, "published": n,
               "achieved_rate_hz": n / wall, "recorded": recorded, "lost": n - recorded,
-              "files": files, "storage": args.storage, "load_average": os.getloadavg()}
+              "files": files, "storage": args.storage, "latency_ms_p50": p50,
+              "latency_ms_p99": p99, "latency_ms_max": worst, "load_average": os.getloadavg()}
     if args.json:
         print(json.dumps(result))
     else:
         print(f"recorder at {args.rate:g} Hz for {args.seconds:g} s ({args.storage}; "
               f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f})")
-        print("| published | achieved rate (Hz) | recorded | lost | bag files |")
-        print("|---|---|---|---|---|")
-        print(f"| {n} | {n / wall:.0f} | {recorded} | {n - recorded} | {files} |")
+        print("| published | achieved rate (Hz) | recorded | lost | bag files "
+              "| receive latency p50 / p99 / max (ms) |")
+        print("|---|---|---|---|---|---|")
+        print(f"| {n} | {n / wall:.0f} | {recorded} | {n - recorded} | {files} "
+              f"| {p50:.2f} / {p99:.2f} / {worst:.1f} |")
     return 0
 
 

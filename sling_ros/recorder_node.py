@@ -95,6 +95,9 @@ class RecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    # The bag's worker thread closes files in pure Python; a short GIL switch interval
+    # lets the subscriptions in between (receive latency p99 ~50 -> ~8 ms at 1 kHz).
+    sys.setswitchinterval(0.0005)
     return run_node(RecorderNode, args)
 
 

@@ -5,11 +5,19 @@ closes, so a recorder killed mid-file would leave nothing readable. Here every
 segment (about a second of data) is a complete file written and closed by
 rosbags, moved into the bag, and metadata.yaml is rewritten atomically to list
 every closed file, as a split rosbag2 bag (`ros2 bag record -d`) lists its
-files. A SIGKILL loses only the open segment. No rclpy here.
+files. A SIGKILL loses only the open segment and one still closing.
+
+Opening and closing a rosbags file costs about 80 ms of (pure-Python) YAML. That
+work runs on a worker thread while the next segment, opened there a second
+earlier, takes the messages, so receive times stay true during a rotation.
+(sqlite3 connections are bound to their thread, so sqlite3 bags rotate in line.)
+No rclpy here.
 """
 from __future__ import annotations
 
 import shutil
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
@@ -22,10 +30,37 @@ STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 SUFFIXES = {"mcap": ".mcap", "sqlite3": ".db3"}
 ROSBAG2_VERSION = 9  # Jazzy's
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)  # its RIHS01 hashes equal the publishers'
+YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when the wheel has it
+YAML_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 
 
 class RecordingError(RuntimeError):
     pass
+
+
+class _InLine:
+    """The worker's interface, running each task at once on the caller's thread."""
+
+    def submit(self, task, *args) -> Future:
+        future: Future = Future()
+        try:
+            future.set_result(task(*args))
+        except Exception as error:  # noqa: BLE001 - raised where the result is read
+            future.set_exception(error)
+        return future
+
+    def shutdown(self, wait: bool = True) -> None:
+        pass
+
+
+@dataclass
+class _Segment:
+    """One storage file being written: its rosbags writer and its connections."""
+    index: int
+    directory: Path
+    writer: Writer
+    connections: dict = field(default_factory=dict)
+    messages: int = 0
 
 
 class SegmentedBag:
@@ -42,40 +77,88 @@ class SegmentedBag:
         self.custom_data = dict(custom_data or {})
         self.topics: dict[str, tuple[str, tuple[Qos, ...]]] = {}
         self.counts: dict[str, int] = {}  # messages per topic, closed and open segments
-        self._writer: Writer | None = None
-        self._connections: dict = {}
-        self._pending = 0  # messages in the open segment
+        self._worker = (_InLine() if storage == "sqlite3" else
+                        ThreadPoolExecutor(max_workers=1, thread_name_prefix="bag-segments"))
+        self._closing: list[Future] = []  # worker tasks not yet checked for errors
+        self._handed_over = False  # whether any segment went to the worker to close
+        self._current = self._open(0)
+        self._spare = self._worker.submit(self._open, 1)
+        # touched by the worker only, one task at a time:
         self._files: list[dict] = []  # metadata of the closed segments
         self._topic_meta: dict[str, dict] = {}
-        self._index = 0
 
     def add_topic(self, topic: str, msgtype: str, offered_qos: Sequence[Qos] = ()) -> None:
         if topic in self.topics:
             return
         self.topics[topic] = (msgtype, tuple(offered_qos))
         self.counts[topic] = 0
-        if self._writer is not None:
-            self._connect(topic)
+        self._connect(self._current)
 
     def write(self, topic: str, timestamp_ns: int, raw: bytes) -> None:
-        if self._writer is None:
-            self._open()
-        self._writer.write(self._connections[topic], timestamp_ns, raw)
+        segment = self._current
+        segment.writer.write(segment.connections[topic], timestamp_ns, raw)
+        segment.messages += 1
         self.counts[topic] += 1
-        self._pending += 1
 
     def rotate(self) -> None:
-        """Close the open segment (if it holds anything) and make it part of the bag."""
-        if self._writer is None or (self._pending == 0 and self._files):
+        """Hand the open segment (if it holds anything) to the worker to close; the
+        spare segment takes the next messages at once."""
+        self._raise_worker_errors()
+        if self._current.messages == 0:
             return
-        self._writer.close()
-        self._writer = None
-        segment_dir = self._segment_dir(self._index)
-        name = f"{self.path.name}_{self._index}{SUFFIXES[self.storage]}"
-        (segment_dir / f"{segment_dir.name}{SUFFIXES[self.storage]}").replace(self.path / name)
-        info = yaml.safe_load((segment_dir / "metadata.yaml").read_text())
+        finished, self._current = self._current, self._spare.result()
+        self._connect(self._current)  # topics added while the spare was opening
+        self._closing.append(self._worker.submit(self._finish, finished))
+        self._handed_over = True
+        self._spare = self._worker.submit(self._open, self._current.index + 1)
+
+    def close(self) -> None:
+        """Close the open segment and wait for the worker; the bag is complete after."""
+        if self._current.messages or not self._handed_over:  # an empty bag is still a bag
+            self._closing.append(self._worker.submit(self._finish, self._current))
+        else:
+            self._closing.append(self._worker.submit(self._discard, self._current))
+        self._closing.append(self._worker.submit(lambda: self._discard(self._spare.result())))
+        self._worker.shutdown(wait=True)
+        self._raise_worker_errors()
+
+    # ------------------------------------------------------------------ internals
+    def _raise_worker_errors(self) -> None:
+        """Raise in the caller what a finished worker task raised (a full disk, say)."""
+        done = [f for f in self._closing if f.done()]
+        self._closing = [f for f in self._closing if not f.done()]
+        for future in done:
+            future.result()
+
+    def _open(self, index: int) -> _Segment:
+        directory = self.path / f".segment_{index}"
+        writer = Writer(directory, version=ROSBAG2_VERSION, storage_plugin=STORAGES[self.storage])
+        for key, value in self.custom_data.items():
+            writer.set_custom_data(key, value)
+        writer.open()
+        segment = _Segment(index, directory, writer)
+        self._connect(segment)
+        return segment
+
+    def _connect(self, segment: _Segment) -> None:
+        for topic, (msgtype, qos) in list(self.topics.items()):
+            if topic not in segment.connections:
+                segment.connections[topic] = segment.writer.add_connection(
+                    topic, msgtype, typestore=TYPESTORE, offered_qos_profiles=list(qos))
+
+    def _discard(self, segment: _Segment) -> None:
+        segment.writer.close()
+        shutil.rmtree(segment.directory, ignore_errors=True)
+
+    def _finish(self, segment: _Segment) -> None:
+        """Close a segment, move its file into the bag, and list it in metadata.yaml."""
+        segment.writer.close()
+        name = f"{self.path.name}_{segment.index}{SUFFIXES[self.storage]}"
+        (segment.directory / f"{segment.directory.name}{SUFFIXES[self.storage]}").replace(
+            self.path / name)
+        info = yaml.load((segment.directory / "metadata.yaml").read_text(), Loader=YAML_LOADER)
         info = info["rosbag2_bagfile_information"]
-        shutil.rmtree(segment_dir)
+        shutil.rmtree(segment.directory)
         for entry in info["topics_with_message_count"]:
             meta = entry["topic_metadata"]
             self._topic_meta.setdefault(meta["name"], {"meta": meta, "count": 0})
@@ -83,37 +166,7 @@ class SegmentedBag:
         self._files.append({"path": name, "starting_time": info["starting_time"],
                             "duration": info["duration"], "message_count": info["message_count"],
                             "template": info})
-        self._index += 1
-        self._pending = 0
         self._write_metadata()
-
-    def close(self) -> None:
-        if self._writer is None and not self._files:
-            self._open()  # an empty bag is still a bag
-        self.rotate()
-        if self._writer is not None:  # nothing new since the last segment
-            self._writer.close()
-            shutil.rmtree(self._segment_dir(self._index), ignore_errors=True)
-            self._writer = None
-
-    # ------------------------------------------------------------------ internals
-    def _segment_dir(self, index: int) -> Path:
-        return self.path / f".segment_{index}"
-
-    def _open(self) -> None:
-        self._writer = Writer(self._segment_dir(self._index), version=ROSBAG2_VERSION,
-                              storage_plugin=STORAGES[self.storage])
-        for key, value in self.custom_data.items():
-            self._writer.set_custom_data(key, value)
-        self._writer.open()
-        self._connections = {}
-        for topic in self.topics:
-            self._connect(topic)
-
-    def _connect(self, topic: str) -> None:
-        msgtype, qos = self.topics[topic]
-        self._connections[topic] = self._writer.add_connection(
-            topic, msgtype, typestore=TYPESTORE, offered_qos_profiles=list(qos))
 
     def _write_metadata(self) -> None:
         nonempty = [f for f in self._files if f["message_count"]] or self._files[:1]
@@ -134,5 +187,6 @@ class SegmentedBag:
                       for f in self._files],
         }
         tmp = self.path / "metadata.yaml.tmp"
-        tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False))
+        tmp.write_text(yaml.dump({"rosbag2_bagfile_information": info}, Dumper=YAML_DUMPER,
+                                 sort_keys=False))
         tmp.replace(self.path / "metadata.yaml")

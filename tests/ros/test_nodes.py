@@ -307,4 +307,6 @@ def test_recorder_has_every_message_of_a_lockstep_mission(ros, tmp_path):
     # the bag's type hashes are the ones the publishers advertise (what rosbag2 checks)
     assert len(advertised) >= 5 and all(hashes[t] == h for t, h in advertised.items())
     assert qos_of["/sling/joint_states"][0]["history"] == "keep_all"
+    from tests.rosbag2_format import check_bag
+    assert len(check_bag(tmp_path / "bag")) == len(messages)
     assert qos_of["/sling/phase"][0]["durability"] == "transient_local"

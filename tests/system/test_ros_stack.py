@@ -14,6 +14,7 @@ import pytest
 from sling_ros.core.config import load_mission
 from tests.conftest import CONFIG, closed_loop, mission
 from tests.ros.test_nodes import read_bag
+from tests.rosbag2_format import check_bag
 
 SLING = str(Path(sys.executable).parent / "sling")
 
@@ -56,6 +57,14 @@ def test_lockstep_fig4_reproduces_the_offline_run_and_the_paper_and_is_recorded(
     answered = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
                 for topic, _, m in messages if topic == "/sling/joint_commands"}
     assert stamps - {max(stamps)} <= answered <= stamps  # all answered, but maybe the last
+    # as rosbag2 reads it (its metadata rules, the MCAP library), decoded independently
+    theirs = check_bag(Path(result["bag_path"]))
+    assert [(t, s) for t, s, _ in theirs] == [(t, s) for t, s, _ in messages]
+    assert all(list(a.position) == list(b.position) for (_, _, a), (_, _, b)
+               in zip(messages, theirs) if hasattr(a, "position"))
+    clocks = {m.clock.sec * 10**9 + m.clock.nanosec for topic, _, m in messages if topic == "/clock"}
+    # one /clock per state, none lost (the stop may fall between a /clock and its state)
+    assert stamps <= clocks <= stamps | {max(clocks)}
     assert_same_as_offline(result, "paper_fig4")
     assert result["steps"] == closed_loop("paper_fig4").steps
     deployment = next(p for p in result["phases"] if p["name"] == "deployment")
