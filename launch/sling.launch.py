@@ -1,12 +1,14 @@
 """The sling graph that `sling run` starts, for `ros2 launch` on a full ROS 2 install.
 
     ros2 launch sling_ros sling.launch.py mission:=/path/to/mission.params.yaml mode:=lockstep
+    ros2 launch sling_ros sling.launch.py mission:=... sim:=false   # motor drivers are the plant
 
 Every node of `sling_ros.nodes.NODES` is started (executable, node name and the
 node-specific parameters come from there), each with the ROS params file given
 as `mission` (default: share/sling_ros/config/ros/paper_fig4.params.yaml of the
 installed package). `mode` (lockstep|realtime) goes to the node that declares a
-`mode` parameter: the simulator. The nodes then wait; start the mission with
+`mode` parameter: the simulator; `sim:=false` leaves the simulator out, for motor
+drivers serving its topics. The nodes then wait; start the mission with
 
     ros2 service call /sling/start std_srvs/srv/Trigger
 
@@ -21,10 +23,11 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from sling_ros.nodes import NODES
+from sling_ros.nodes import NODES, SIM
 
 PACKAGE = "sling_ros"
 DEFAULT_MISSION = ("config", "ros", "paper_fig4.params.yaml")
@@ -47,11 +50,15 @@ def generate_launch_description():
         DeclareLaunchArgument(
             "mode", default_value=mode_param.default, choices=list(mode_param.choices),
             description=f"simulator mode: {mode_param.description}"),
+        DeclareLaunchArgument(
+            "sim", default_value="true", choices=["true", "false"],
+            description="start the simulator; false: motor drivers on this domain are the plant"),
     ]
     for spec in NODES:
         parameters = [mission]
         if _param(spec, "mode") is not None:
             parameters.append({"mode": mode})
+        condition = IfCondition(LaunchConfiguration("sim")) if spec is SIM else None
         actions.append(Node(package=PACKAGE, executable=spec.executable, name=spec.name,
-                            parameters=parameters, output="screen"))
+                            parameters=parameters, output="screen", condition=condition))
     return LaunchDescription(actions)

@@ -239,7 +239,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
     p = sub.add_parser("run", help="run the ROS stack (simulator, controller, supervisor)")
     _mission_args(p)
-    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--mode", choices=("lockstep", "realtime", "drivers"), default="lockstep",
+                   help="lockstep or realtime: the simulator is the plant; drivers: no "
+                        "simulator, the motor drivers on --domain are")
     p.add_argument("--real-time-factor", type=float, default=1.0, metavar="X",
                    help="realtime mode: sim seconds per wall second")
     p.add_argument("--domain", type=int, default=None, metavar="ID",

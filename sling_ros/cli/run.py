@@ -1,9 +1,11 @@
 """`sling run`: the ROS stack as separate processes, one mission, then a summary.
 
-Starts the simulator, controller and supervisor of `sling_ros.nodes.NODES`
-(the executables `ros2 run` starts) on a ROS domain of its own, waits until they have found each other,
-starts the mission, shows sim time and phase, prints the supervisor's summary
-and stops every process by its PID.
+Starts the simulator, controller, supervisor and recorder of `sling_ros.nodes.NODES`
+(the executables `ros2 run` starts) on a ROS domain of its own, waits until they
+have found each other, starts the mission, shows sim time and phase, prints the
+supervisor's summary and stops every process it started by its PID. In `drivers`
+mode the simulator is not started: the motor drivers already serving the state
+and command topics on the given domain are the plant.
 """
 from __future__ import annotations
 
@@ -29,6 +31,7 @@ from ..core.simulate import jsonable
 from ..nodes import CONTROLLER, NODES, PACKAGE, RECORDER, SIM, SUPERVISOR
 
 DRAIN_TIMEOUT = 30.0  # s for the recorder to take the last messages after the simulator stops
+DRIVERS = "drivers"  # the `--mode` in which external motor drivers replace the simulator
 
 EXIT_COMPLETE, EXIT_TRIP, EXIT_STARTUP, EXIT_TIMEOUT = 0, 1, 2, 3
 DOMAINS = range(20, 101)  # ROS_DOMAIN_IDs `sling run` picks from when none is given
@@ -83,8 +86,10 @@ def node_environment(domain: int) -> dict[str, str]:
     return env
 
 
-def graph(record: bool) -> tuple:
-    return tuple(spec for spec in NODES if record or spec is not RECORDER)
+def graph(record: bool, drivers: bool) -> tuple:
+    """The nodes `sling run` starts."""
+    return tuple(spec for spec in NODES
+                 if (record or spec is not RECORDER) and not (drivers and spec is SIM))
 
 
 def start_nodes(specs, params_path: Path, domain: int, log_dir: Path
@@ -115,15 +120,16 @@ def stop_nodes(procs: list[tuple[str, subprocess.Popen]]) -> dict[str, int]:
     return codes
 
 
-def node_params(ms, mode: str, rtf: float, supervision: dict, bag: Path | None = None
-                ) -> dict[str, dict]:
-    """Every node's parameters (the recorder writes to `bag`, by default runs/<UTC time>)."""
+def node_params(ms, mode: str, rtf: float, supervision: dict, bag: Path | None = None,
+                specs=NODES) -> dict[str, dict]:
+    """The parameters of the nodes in `specs` (the recorder writes to `bag`, by default
+    runs/<UTC time>; it stamps on sim time when the simulator is the plant)."""
     from ..ros.params import mission_parameters
     mission = mission_parameters(ms)
     extra = {SIM.name: {"mode": mode, "real_time_factor": float(rtf)},
              SUPERVISOR.name: {k: v for k, v in supervision.items() if v is not None},
-             RECORDER.name: {"bag_path": str(bag or ""), "use_sim_time": True}}
-    return {spec.name: {**mission, **extra.get(spec.name, {})} for spec in NODES}
+             RECORDER.name: {"bag_path": str(bag or ""), "use_sim_time": mode != DRIVERS}}
+    return {spec.name: {**mission, **extra.get(spec.name, {})} for spec in specs}
 
 
 def new_run_dir(runs: Path, scenario: str) -> Path:
@@ -140,15 +146,21 @@ def new_run_dir(runs: Path, scenario: str) -> Path:
 
 
 def _drain(node, procs, seen) -> None:
-    """Stop the controller and the simulator, then wait until the recorder's count of
-    states stays put over two reports: it has taken every message of the run."""
+    """Stop the controller and the simulator, then wait until the recorder's counts of
+    their topics stay put over two reports: it has taken every message they sent.
+    (Motor drivers go on publishing states; only the commands end with the run.)"""
     import rclpy
-    stop_nodes([(n, p) for n, p in procs if n in (CONTROLLER.executable, SIM.executable)])
+
+    from ..ros import names
+    stopped = [(n, p) for n, p in procs if n in (CONTROLLER.executable, SIM.executable)]
+    stop_nodes(stopped)
+    topics = [names.COMMAND] + [names.STATE] * any(n == SIM.executable for n, _ in stopped)
+    keys = [f"messages /{topic.lstrip('/')}" for topic in topics]
     deadline = time.monotonic() + DRAIN_TIMEOUT
     seen["recorded"].clear()
     while time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.1)
-        counts = seen["recorded"]
+        counts = [tuple(values.get(k) for k in keys) for values in seen["recorded"]]
         if len(counts) >= 3 and counts[-1] == counts[-2]:
             return
     raise RunError(f"the recorder did not settle within {DRAIN_TIMEOUT:g} s")
@@ -165,17 +177,21 @@ def run_mission(ms, args, progress) -> tuple[int, dict]:
     pl = plan(ms)
     supervision = {"tension_warn": args.tension_warn, "tension_trip": args.tension_trip,
                    "tension_filter_time": args.tension_filter_time, "trip_action": args.trip_action}
+    drivers = args.mode == DRIVERS
+    if drivers and args.domain is None:
+        return EXIT_STARTUP, {"error": "--mode drivers needs --domain: the ROS domain the "
+                                       "motor drivers are on"}
     run_dir = bag = None
     if not args.no_record:
         run_dir = new_run_dir(Path(args.runs_dir), ms.scenario)
         (run_dir / "mission.yaml").write_text(yaml.safe_dump(ms.to_dict(), sort_keys=False))
         bag = run_dir / "bag"
-    specs = graph(bag is not None)
+    specs = graph(bag is not None, drivers)
     with ros_domain(args.domain) as domain, tempfile.TemporaryDirectory(prefix="sling-run-") as tmp:
         tmp = Path(run_dir or tmp)
         params_path = tmp / "params.yaml"
         params_path.write_text(params_file(node_params(ms, args.mode, args.real_time_factor,
-                                                       supervision, bag)))
+                                                       supervision, bag, specs)))
         procs = start_nodes(specs, params_path, domain, tmp)
         try:
             code, result = _orchestrate(domain, procs, pl, args, progress, bag is not None)
@@ -214,7 +230,7 @@ def _orchestrate(domain, procs, pl, args, progress, recording: bool):
                     pass
                 seen["protection"] = values.get("protection", "ok")
             elif st.name.endswith(RECORDER.name):
-                seen["recorded"].append(values.get("messages /" + names.STATE))
+                seen["recorded"].append(values)
 
     node.create_subscription(String, names.SUMMARY, lambda m: seen.update(summary=m.data),
                              qos.LATCHED)
@@ -230,16 +246,22 @@ def _orchestrate(domain, procs, pl, args, progress, recording: bool):
             dead = [(n, p.returncode) for n, p in procs if p.poll() is not None]
             if dead:
                 return EXIT_STARTUP, {"error": f"node(s) ended during start-up: {dead}"}
-            ready = (start.service_is_ready() and seen["mode"] is not None
-                     and node.count_publishers(names.STATE) >= 1
-                     and node.count_subscribers(names.STATE) >= 2 + recording
-                     and node.count_publishers(names.COMMAND) >= 1
-                     and node.count_subscribers(names.COMMAND) >= 1)
-            if ready:
+            plant = "the motor drivers" if args.mode == DRIVERS else SIM.name
+            missing = [what for what, ok in (
+                (f"{CONTROLLER.name}'s start service", start.service_is_ready()),
+                (f"{SUPERVISOR.name}'s mode", seen["mode"] is not None),
+                (f"{plant} publishing /{names.STATE}", node.count_publishers(names.STATE) >= 1),
+                (f"{plant} subscribing /{names.COMMAND}",
+                 node.count_subscribers(names.COMMAND) >= 1 + recording),
+                ("every state subscriber", node.count_subscribers(names.STATE) >= 2 + recording),
+                (f"{CONTROLLER.name} publishing /{names.COMMAND}",
+                 node.count_publishers(names.COMMAND) >= 1)) if not ok]
+            if not missing:
                 break
             if time.monotonic() > deadline:
-                return EXIT_STARTUP, {"error": f"nodes did not discover each other within "
-                                               f"{args.startup_timeout:g} s"}
+                return EXIT_STARTUP, {"error": f"the graph did not come up on ROS domain {domain} "
+                                               f"within {args.startup_timeout:g} s; missing: "
+                                               f"{', '.join(missing)}"}
         future = start.call_async(Trigger.Request())
         rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
         if not future.done() or not future.result().success:

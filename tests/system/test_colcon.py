@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from sling_ros.nodes import NODES
+from sling_ros.nodes import NODES, SIM
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = "sling_ros"
@@ -147,9 +147,11 @@ class _LaunchConfiguration(_Recorded):
 
 def _stub_launch(monkeypatch):
     mods = {name: types.ModuleType(name) for name in
-            ("launch", "launch.actions", "launch.substitutions", "launch_ros", "launch_ros.actions")}
+            ("launch", "launch.actions", "launch.conditions", "launch.substitutions", "launch_ros",
+             "launch_ros.actions")}
     mods["launch"].LaunchDescription = type("LaunchDescription", (_Recorded,), {})
     mods["launch.actions"].DeclareLaunchArgument = type("DeclareLaunchArgument", (_Recorded,), {})
+    mods["launch.conditions"].IfCondition = type("IfCondition", (_Recorded,), {})
     mods["launch.substitutions"].LaunchConfiguration = _LaunchConfiguration
     mods["launch_ros.actions"].Node = type("Node", (_Recorded,), {})
     for name, mod in mods.items():
@@ -169,7 +171,7 @@ def test_installed_launch_file_starts_every_node(built, monkeypatch):
 
     args = {a.args[0]: a.kwargs for a in actions
             if isinstance(a, mods["launch.actions"].DeclareLaunchArgument)}
-    assert set(args) == {"mission", "mode"}
+    assert set(args) == {"mission", "mode", "sim"}
     default_mission = Path(args["mission"]["default_value"])
     assert default_mission == (built.prefix / "share" / PACKAGE / "config" / "ros"
                                / "paper_fig4.params.yaml")
@@ -177,6 +179,7 @@ def test_installed_launch_file_starts_every_node(built, monkeypatch):
         assert default_mission.is_file()
     assert args["mode"]["default_value"] == "lockstep"
     assert set(args["mode"]["choices"]) == {"lockstep", "realtime"}
+    assert args["sim"]["default_value"] == "true" and set(args["sim"]["choices"]) == {"true", "false"}
 
     nodes = [a.kwargs for a in actions if isinstance(a, mods["launch_ros.actions"].Node)]
     assert [(n["executable"], n["name"]) for n in nodes] == [(s.executable, s.name) for s in NODES]
@@ -189,3 +192,8 @@ def test_installed_launch_file_starts_every_node(built, monkeypatch):
         if has_mode:
             assert rest[0]["mode"].name == "mode"
     assert sum(1 for n in nodes if len(n["parameters"]) > 1) == 1  # mode: the simulator only
+    # sim:=false leaves out the simulator and nothing else
+    conditional = {n["executable"]: n["condition"] for n in nodes if n["condition"] is not None}
+    assert list(conditional) == [SIM.executable]
+    (flag,) = conditional[SIM.executable].args
+    assert isinstance(flag, _LaunchConfiguration) and flag.name == "sim"

@@ -5,13 +5,18 @@ and by the subprocess timeout here."""
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
+from sling_ros.cli.run import executable, node_environment, node_params, ros_domain
 from sling_ros.core.config import load_mission
+from sling_ros.nodes import CONTROLLER, RECORDER, SIM, SUPERVISOR
+from sling_ros.ros.params import params_file
 from tests.conftest import CONFIG, closed_loop, mission
 from tests.ros.test_nodes import read_bag
 from tests.rosbag2_format import check_bag
@@ -109,3 +114,57 @@ def test_a_tension_trip_holds_or_aborts_and_every_process_exits_cleanly(action):
     else:
         assert result["outcome"] == "aborted"
         assert "mode abort: tension trip" in events
+
+
+def test_motor_drivers_replace_the_simulator(tmp_path):
+    """`--mode drivers`: a plant started apart from `sling run` (here the simulator
+    process in realtime mode, standing in for motor drivers) serves the topics; the
+    controller, supervisor and recorder run against it unchanged and leave it running."""
+    with ros_domain(None) as domain:
+        pass  # a domain no other run holds; `sling run --domain` locks it again
+    params = tmp_path / "drivers.params.yaml"
+    params.write_text(params_file(node_params(mission("lab_tabletop"), "realtime", 5.0, {},
+                                              specs=(SIM,))))
+    drivers = subprocess.Popen([executable(SIM.executable), "--ros-args", "--params-file",
+                                str(params)], env=node_environment(domain),
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        started = time.time()
+        code, result = sling_run("lab_tabletop", "--mode", "drivers", "--domain", str(domain),
+                                 "--runs-dir", str(tmp_path / "runs"), timeout=120.0)
+        assert code == 0 and result["outcome"] == "complete" and result["mode"] == "drivers"
+        assert result["ros_domain_id"] == domain
+        assert result["node_exit_codes"] == {
+            CONTROLLER.executable: 0, SUPERVISOR.executable: 0, RECORDER.executable: 0}
+        assert drivers.poll() is None  # not started by `sling run`, not stopped by it
+        assert [p["name"] for p in result["phases"]] == ["initial_spin", "deployment", "final_spin"]
+        assert result["final_length_m"] == pytest.approx(1.0, rel=1e-6)
+        messages = check_bag(Path(result["bag_path"]))
+        states = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+                  for topic, _, m in messages if topic == "/sling/joint_states"}
+        commands = [m for topic, _, m in messages if topic == "/sling/joint_commands"]
+        assert len(commands) >= result["steps"]
+        assert all(c.header.stamp.sec * 10**9 + c.header.stamp.nanosec in states for c in commands)
+        # no simulator of ours: the bag is stamped on the wall clock, during the run
+        assert all(started <= t / 1e9 <= time.time() for _, t, _ in messages)
+    finally:
+        drivers.send_signal(signal.SIGINT)
+        try:
+            drivers.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            drivers.kill()
+            drivers.wait()
+
+
+def test_drivers_mode_needs_a_domain_and_says_what_is_missing():
+    code, result = sling_run("lab_tabletop", "--mode", "drivers", timeout=60.0)
+    assert code == 2 and "--domain" in result["error"]
+    with ros_domain(None) as domain:
+        pass
+    code, result = sling_run("lab_tabletop", "--mode", "drivers", "--domain", str(domain),
+                             "--startup-timeout", "4", timeout=60.0)
+    assert code == 2
+    assert f"ROS domain {domain}" in result["error"]
+    assert "the motor drivers publishing /sling/joint_states" in result["error"]
+    assert "the motor drivers subscribing /sling/joint_commands" in result["error"]
+    assert "start service" not in result["error"]  # the controller did come up
