@@ -5,7 +5,8 @@ closes, so a recorder killed mid-file would leave nothing readable. Here every
 segment (about a second of data) is a complete file written and closed by
 rosbags, moved into the bag, and metadata.yaml is rewritten atomically to list
 every closed file, as a split rosbag2 bag (`ros2 bag record -d`) lists its
-files. A SIGKILL loses only the open segment and one still closing.
+files. A SIGKILL loses only the open segment (and, within ~0.1 s of a
+rotation, the one still closing).
 
 Opening and closing a rosbags file costs about 80 ms of (pure-Python) YAML. That
 work runs on a worker thread while the next segment, opened there a second
@@ -61,6 +62,7 @@ class _Segment:
     writer: Writer
     connections: dict = field(default_factory=dict)
     messages: int = 0
+    handed_over: bool = False  # to the worker, to be closed into the bag
 
 
 class SegmentedBag:
@@ -77,15 +79,16 @@ class SegmentedBag:
         self.custom_data = dict(custom_data or {})
         self.topics: dict[str, tuple[str, tuple[Qos, ...]]] = {}
         self.counts: dict[str, int] = {}  # messages per topic, closed and open segments
-        self._worker = (_InLine() if storage == "sqlite3" else
-                        ThreadPoolExecutor(max_workers=1, thread_name_prefix="bag-segments"))
-        self._closing: list[Future] = []  # worker tasks not yet checked for errors
-        self._handed_over = False  # whether any segment went to the worker to close
-        self._current = self._open(0)
-        self._spare = self._worker.submit(self._open, 1)
-        # touched by the worker only, one task at a time:
+        # written by `_finish` only, one segment at a time:
         self._files: list[dict] = []  # metadata of the closed segments
         self._topic_meta: dict[str, dict] = {}
+        self._worker = (_InLine() if storage == "sqlite3" else
+                        ThreadPoolExecutor(max_workers=1, thread_name_prefix="bag-segments"))
+        self._tasks: list[Future] = []  # worker tasks not yet checked for errors
+        self._any_handed_over = False
+        self._closed = False
+        self._current = self._open(0)
+        self._spare = self._worker.submit(self._open, 1)
 
     def add_topic(self, topic: str, msgtype: str, offered_qos: Sequence[Qos] = ()) -> None:
         if topic in self.topics:
@@ -106,29 +109,40 @@ class SegmentedBag:
         self._raise_worker_errors()
         if self._current.messages == 0:
             return
-        finished, self._current = self._current, self._spare.result()
-        self._connect(self._current)  # topics added while the spare was opening
-        self._closing.append(self._worker.submit(self._finish, finished))
-        self._handed_over = True
-        self._spare = self._worker.submit(self._open, self._current.index + 1)
+        spare = self._spare.result()
+        self._hand_over(self._current)  # first: an interruption after it loses nothing
+        self._current = spare
+        self._connect(spare)  # topics added while the spare was opening
+        self._spare = self._worker.submit(self._open, spare.index + 1)
 
     def close(self) -> None:
-        """Close the open segment and wait for the worker; the bag is complete after."""
-        if self._current.messages or not self._handed_over:  # an empty bag is still a bag
-            self._closing.append(self._worker.submit(self._finish, self._current))
-        else:
-            self._closing.append(self._worker.submit(self._discard, self._current))
-        self._closing.append(self._worker.submit(lambda: self._discard(self._spare.result())))
-        self._worker.shutdown(wait=True)
+        """Close the open segment and wait for the worker; the bag is complete after.
+        Safe to call again, and after a rotation that was interrupted."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._current.messages or not self._any_handed_over:  # an empty bag is a bag
+                self._hand_over(self._current)
+            self._tasks.append(self._worker.submit(self._discard_unused, self._spare))
+            self._tasks.append(self._worker.submit(self._discard_unused, self._current))
+        finally:
+            self._worker.shutdown(wait=True)
         self._raise_worker_errors()
 
     # ------------------------------------------------------------------ internals
+    def _hand_over(self, segment: _Segment) -> None:
+        if not segment.handed_over:
+            segment.handed_over = self._any_handed_over = True
+            self._tasks.append(self._worker.submit(self._finish, segment))
+
     def _raise_worker_errors(self) -> None:
-        """Raise in the caller what a finished worker task raised (a full disk, say)."""
-        done = [f for f in self._closing if f.done()]
-        self._closing = [f for f in self._closing if not f.done()]
-        for future in done:
-            future.result()
+        """Raise in the caller what finished worker tasks raised (a full disk, say)."""
+        done = [f for f in self._tasks if f.done()]
+        self._tasks = [f for f in self._tasks if not f.done()]
+        errors = [f.exception() for f in done if f.exception() is not None]
+        if errors:
+            raise RecordingError(f"bag {self.path}: {'; '.join(map(str, errors))}") from errors[0]
 
     def _open(self, index: int) -> _Segment:
         directory = self.path / f".segment_{index}"
@@ -146,9 +160,13 @@ class SegmentedBag:
                 segment.connections[topic] = segment.writer.add_connection(
                     topic, msgtype, typestore=TYPESTORE, offered_qos_profiles=list(qos))
 
-    def _discard(self, segment: _Segment) -> None:
-        segment.writer.close()
-        shutil.rmtree(segment.directory, ignore_errors=True)
+    def _discard_unused(self, segment: _Segment | Future) -> None:
+        """Remove a segment that holds nothing to keep (the spare, or an empty last one)."""
+        if isinstance(segment, Future):
+            segment = segment.result()
+        if not segment.handed_over and segment.directory.exists():
+            segment.writer.close()
+            shutil.rmtree(segment.directory, ignore_errors=True)
 
     def _finish(self, segment: _Segment) -> None:
         """Close a segment, move its file into the bag, and list it in metadata.yaml."""

@@ -6,11 +6,14 @@ Python side of the library rosbag2_storage_mcap is built on), not with rosbags:
 - metadata.yaml: `YAML::convert<BagMetadata>::decode` and its sub-structs in
   rosbag2_storage/include/rosbag2_storage/yaml.hpp: which keys each format version
   requires, with which types; v9 stores offered QoS profiles as a list, not a string;
-- QoS policies: rosbag2_storage/src/rosbag2_storage/qos.cpp, the names that
-  rmw's `*_from_str` accept from v9 on;
+- QoS policies: rosbag2_storage/src/rosbag2_storage/qos.cpp reads names from v9
+  on with rmw's `*_from_str`. An unknown name becomes UNKNOWN there, which a player
+  cannot offer; this check refuses it (stricter than rosbag2), and requires `depth`
+  for every history, as rosbags writes it;
 - MCAP files: `MCAPStorage::read_metadata` in rosbag2_storage_mcap/src/mcap_storage.cpp
-  needs a Statistics record, a schema per channel, the channel's `offered_qos_profiles`
-  and a `rosbag2` metadata record holding `serialized_metadata`.
+  needs a Statistics record and a schema per channel; it reads the channel's
+  `offered_qos_profiles` and a `rosbag2` metadata record's `serialized_metadata`,
+  both required here because the recorder must record them.
 """
 from __future__ import annotations
 
@@ -87,7 +90,9 @@ def check_metadata(info: dict, where: str = "rosbag2_bagfile_information") -> No
         check_time(entry, "starting_time", "nanoseconds_since_epoch", here)
         check_time(entry, "duration", "nanoseconds", here)
         need(entry, "message_count", int, here)
-    custom = info.get("custom_data")
+    if "custom_data" not in info:  # read unconditionally from v6 on; null is an empty map
+        raise FormatError(f"{where}: no 'custom_data'")
+    custom = info["custom_data"]
     if custom is not None and not (isinstance(custom, dict) and all(
             isinstance(k, str) and isinstance(v, str) for k, v in custom.items())):
         raise FormatError(f"{where}.custom_data: not a map of strings to strings")
@@ -113,7 +118,9 @@ def read_mcap(path: Path) -> dict:
             schema = summary.schemas.get(channel.schema_id)
             if schema is None or schema.encoding != "ros2msg" or channel.message_encoding != "cdr":
                 raise FormatError(f"{path.name}: channel {channel.topic}: schema or encoding")
-            profiles = yaml.safe_load(channel.metadata.get("offered_qos_profiles", "")) or []
+            if "offered_qos_profiles" not in channel.metadata:
+                raise FormatError(f"{path.name}: channel {channel.topic}: no offered QoS")
+            profiles = yaml.safe_load(channel.metadata["offered_qos_profiles"]) or []
             for j, profile in enumerate(profiles):
                 check_qos(profile, f"{path.name}: {channel.topic} offered_qos_profiles[{j}]")
             topics[channel.topic] = {"type": schema.name,
@@ -142,7 +149,7 @@ def check_bag(bag: Path) -> list[tuple[str, int, object]]:
                stats.message_end_time - stats.message_start_time)
         listed = (entry["message_count"], entry["starting_time"]["nanoseconds_since_epoch"],
                   entry["duration"]["nanoseconds"])
-        if stats.message_count and got != listed:
+        if got != listed and (stats.message_count or entry["message_count"]):
             raise FormatError(f"{entry['path']}: metadata.yaml lists {listed}, the file has {got}")
         for topic, t in read["topics"].items():
             counts[topic] = counts.get(topic, 0) + t["count"]

@@ -102,6 +102,42 @@ def test_closed_segments_read_while_the_bag_is_still_open(tmp_path):
     assert [t for _, t, _ in read(tmp_path / "bag")] == [1, 2]
 
 
+def test_an_interrupted_rotation_loses_nothing(tmp_path, monkeypatch):
+    """A SIGINT (KeyboardInterrupt) may land inside `rotate`, from the recorder's timer."""
+    bag = new_bag(tmp_path / "bag")
+    bag.write(STATE, 1, joint_state(1))
+    bag._spare.result()  # opened (on the worker) before the interruption is staged
+    connect = bag._connect
+
+    def interrupted(segment):
+        monkeypatch.setattr(bag, "_connect", connect)
+        raise KeyboardInterrupt
+    monkeypatch.setattr(bag, "_connect", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        bag.rotate()
+    bag.write(STATE, 2, joint_state(2))
+    bag.close()
+    bag.close()  # again: nothing happens
+    assert [t for _, t, _ in check_bag(tmp_path / "bag")] == [1, 2]
+
+
+def test_a_failed_close_is_raised_at_the_next_rotation(tmp_path, monkeypatch):
+    bag = new_bag(tmp_path / "bag")
+    bag.write(STATE, 1, joint_state(1))
+
+    def full_disk(segment):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(bag, "_finish", full_disk)
+    bag.rotate()
+    bag.write(STATE, 2, joint_state(2))
+    deadline = time.monotonic() + 10.0
+    while not all(f.done() for f in bag._tasks):
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    with pytest.raises(RecordingError, match="No space left on device"):
+        bag.rotate()
+
+
 def test_bad_requests_are_refused_with_the_reason(tmp_path):
     (tmp_path / "taken").mkdir()
     with pytest.raises(RecordingError, match="exists already"):
@@ -131,10 +167,11 @@ def test_the_format_checker_rejects_what_rosbag2_would():
         node[path[-1]] = value
         with pytest.raises(FormatError, match=message):
             check_metadata(bad)
-    bad = yaml.safe_load(GOOD_METADATA)
-    del bad["files"]
-    with pytest.raises(FormatError, match="no 'files'"):
-        check_metadata(bad)
+    for key in ("files", "custom_data"):
+        bad = yaml.safe_load(GOOD_METADATA)
+        del bad[key]
+        with pytest.raises(FormatError, match=f"no '{key}'"):
+            check_metadata(bad)
 
 
 GOOD_METADATA = """
