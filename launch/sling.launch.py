@@ -8,7 +8,8 @@ node-specific parameters come from there), each with the ROS params file given
 as `mission` (default: share/sling_ros/config/ros/paper_fig4.params.yaml of the
 installed package). `mode` (lockstep|realtime) goes to the node that declares a
 `mode` parameter: the simulator; `sim:=false` leaves the simulator out, for motor
-drivers serving its topics. The nodes then wait; start the mission with
+drivers serving its topics (the recorder then stamps on the wall clock). The
+nodes then wait; start the mission with
 
     ros2 service call /sling/start std_srvs/srv/Trigger
 
@@ -27,7 +28,7 @@ from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from sling_ros.nodes import NODES, SIM
+from sling_ros.nodes import NODES, RECORDER, SIM
 
 PACKAGE = "sling_ros"
 DEFAULT_MISSION = ("config", "ros", "paper_fig4.params.yaml")
@@ -54,11 +55,14 @@ def generate_launch_description():
             "sim", default_value="true", choices=["true", "false"],
             description="start the simulator; false: motor drivers on this domain are the plant"),
     ]
+    sim = LaunchConfiguration("sim")
     for spec in NODES:
         parameters = [mission]
         if _param(spec, "mode") is not None:
             parameters.append({"mode": mode})
-        condition = IfCondition(LaunchConfiguration("sim")) if spec is SIM else None
+        if spec is RECORDER:  # receive times on sim time only when the simulator runs
+            parameters.append({"use_sim_time": sim})
+        condition = IfCondition(sim) if spec is SIM else None
         actions.append(Node(package=PACKAGE, executable=spec.executable, name=spec.name,
                             parameters=parameters, output="screen", condition=condition))
     return LaunchDescription(actions)

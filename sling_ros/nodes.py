@@ -38,8 +38,9 @@ RECORDER_PARAMS = (
           choices=("mcap", "sqlite3")),
     Param("extra_topics", "", "comma-separated topics to record besides the contract's "
           "(types found on the graph)", default="", kind=str),
-    Param("segment_period", "s", "wall time between closed bag files: at most this much is "
-          "lost if the recorder is killed", default=1.0, low=0.0, high=3600.0),
+    Param("segment_period", "s", "wall time between closed bag files: a killed recorder "
+          "loses at most this much, plus the ~0.1 s a file takes to close",
+          default=1.0, low=0.0, high=3600.0),
 )
 
 

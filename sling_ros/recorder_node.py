@@ -5,8 +5,8 @@ clock (sim time under use_sim_time); offered QoS profiles and message
 definitions recorded; the resolved mission kept in the bag's custom data.
 
 The bag is closed file by file every `segment_period` seconds of wall time
-(sling_ros.recording), so a SIGKILL loses at most that much; SIGINT and SIGTERM
-close it cleanly.
+(sling_ros.recording), so a SIGKILL loses at most that much, plus the ~0.1 s a
+file takes to close; SIGINT and SIGTERM close it cleanly.
 """
 from __future__ import annotations
 
@@ -45,7 +45,7 @@ class RecorderNode(Node):
         self.bag = SegmentedBag(Path(path), self.opts["storage"], {
             "sling.mission": yaml.safe_dump(mission.to_dict(), sort_keys=False)})
         self.wanted = [t.strip() for t in self.opts["extra_topics"].split(",") if t.strip()]
-        self.recording: set[str] = set()
+        self.recording: dict[str, object] = {}  # resolved topic -> its subscription
         for topic, msgtype in names.TOPIC_TYPES.items():
             self.record(topic, msgtype, qos.for_topic(topic))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -60,9 +60,8 @@ class RecorderNode(Node):
         resolved = self.resolve_topic_name(topic)
         if resolved in self.recording:
             return
-        self.recording.add(resolved)
         self.bag.add_topic(resolved, msgtype, [qos.to_rosbags(profile)])
-        self.create_subscription(message_class(msgtype), topic,
+        self.recording[resolved] = self.create_subscription(message_class(msgtype), topic,
                                  lambda raw, t=resolved: self.bag.write(
                                      t, self.get_clock().now().nanoseconds, raw),
                                  profile, raw=True)
@@ -81,7 +80,9 @@ class RecorderNode(Node):
     def report(self) -> None:
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
-        values = {f"messages {t}": n for t, n in self.bag.counts.items()}
+        values = {names.recorded_count_key(t): n for t, n in self.bag.counts.items()}
+        values.update({names.matched_publishers_key(t): sub.get_publisher_count()
+                       for t, sub in self.recording.items()})
         values["bag"] = str(self.bag.path)
         missing = [t for t in self.wanted if self.resolve_topic_name(t) not in self.recording]
         level = DiagnosticStatus.WARN if missing else DiagnosticStatus.OK
@@ -90,8 +91,10 @@ class RecorderNode(Node):
         self.diag_pub.publish(array)
 
     def destroy_node(self):
-        self.bag.close()
-        return super().destroy_node()
+        try:
+            self.bag.close()
+        finally:
+            super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -180,12 +180,16 @@ def cmd_run(args) -> int:
         bar.close()
     if args.json:
         print_json(result)
-    elif "error" in result:
+        return code
+    if "error" in result:
         print(f"sling run: {result['error']}", file=sys.stderr)
-        for name, log in result.get("node_logs", {}).items():
-            if log.strip():
-                print(f"--- {name} ---\n{log.rstrip()}", file=sys.stderr)
-    else:
+    if result.get("killed_after_grace"):
+        print(f"sling run: killed after ignoring SIGINT: {', '.join(result['killed_after_grace'])} "
+              "(their threads' stacks are in the logs below)", file=sys.stderr)
+    for name, log in result.get("node_logs", {}).items():
+        if log.strip():
+            print(f"--- {name} ---\n{log.rstrip()}", file=sys.stderr)
+    if "error" not in result:
         print(summary_text(result, f"ROS run ({args.mode}, domain {result['ros_domain_id']}): "
                                    f"scenario {ms.scenario}, {result['steps']} steps, "
                                    f"outcome {result['outcome']}"))
@@ -237,7 +241,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="FILE.png", help="write the paper-style figure")
     p.add_argument("--csv", metavar="FILE", help="write the time series")
     p.set_defaults(func=cmd_simulate)
-    p = sub.add_parser("run", help="run the ROS stack (simulator, controller, supervisor)")
+    p = sub.add_parser("run", help="run the ROS stack (simulator or drivers, controller, "
+                                   "supervisor, recorder)")
     _mission_args(p)
     p.add_argument("--mode", choices=("lockstep", "realtime", "drivers"), default="lockstep",
                    help="lockstep or realtime: the simulator is the plant; drivers: no "

@@ -29,6 +29,7 @@ from ..core.errors import SlingError
 from ..core.planner import plan
 from ..core.simulate import jsonable
 from ..nodes import CONTROLLER, NODES, PACKAGE, RECORDER, SIM, SUPERVISOR
+from ..ros.runner import DUMP_STACKS
 
 DRAIN_TIMEOUT = 30.0  # s for the recorder to take the last messages after the simulator stops
 DRIVERS = "drivers"  # the `--mode` in which external motor drivers replace the simulator
@@ -36,6 +37,7 @@ DRIVERS = "drivers"  # the `--mode` in which external motor drivers replace the 
 EXIT_COMPLETE, EXIT_TRIP, EXIT_STARTUP, EXIT_TIMEOUT = 0, 1, 2, 3
 DOMAINS = range(20, 101)  # ROS_DOMAIN_IDs `sling run` picks from when none is given
 STOP_GRACE = 5.0  # s for a node to end on SIGINT before SIGKILL
+STACK_DUMP_WAIT = 0.5  # s for a hung node to write its threads' stacks to its log
 
 
 class RunError(SlingError):
@@ -114,7 +116,9 @@ def stop_nodes(procs: list[tuple[str, subprocess.Popen]]) -> dict[str, int]:
     for name, p in procs:
         try:
             codes[name] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
+        except subprocess.TimeoutExpired:  # hung: have it print where, then kill it
+            p.send_signal(DUMP_STACKS)
+            time.sleep(STACK_DUMP_WAIT)
             p.kill()
             codes[name] = p.wait()
     return codes
@@ -154,16 +158,60 @@ def _drain(node, procs, seen) -> None:
     from ..ros import names
     stopped = [(n, p) for n, p in procs if n in (CONTROLLER.executable, SIM.executable)]
     stop_nodes(stopped)
-    topics = [names.COMMAND] + [names.STATE] * any(n == SIM.executable for n, _ in stopped)
-    keys = [f"messages /{topic.lstrip('/')}" for topic in topics]
+    sim_stopped = any(n == SIM.executable for n, _ in stopped)
+    topics = [names.COMMAND] + [names.STATE, names.CLOCK] * sim_stopped
+    keys = [names.recorded_count_key(topic) for topic in topics]
+    recorder = dict(procs)[RECORDER.executable]
     deadline = time.monotonic() + DRAIN_TIMEOUT
     seen["recorded"].clear()
     while time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.1)
+        if recorder.poll() is not None:
+            raise RunError(f"the recorder ended (exit {recorder.returncode}) before it had "
+                           "taken the last messages")
         counts = [tuple(values.get(k) for k in keys) for values in seen["recorded"]]
-        if len(counts) >= 3 and counts[-1] == counts[-2]:
+        if len(counts) >= 3 and counts[-1] == counts[-2] and None not in counts[-1]:
             return
     raise RunError(f"the recorder did not settle within {DRAIN_TIMEOUT:g} s")
+
+
+def _missing(node, start, seen: dict, ours: set[str], drivers: bool) -> list[str]:
+    """What the graph still lacks before the mission may start. Endpoints are found by
+    node name, as a shared domain (drivers mode) may hold other nodes' endpoints too;
+    the plant is the simulator or, in drivers mode, any other node, which must
+    publish the state reliably (the contract's QoS) for our subscriptions to match."""
+    from rclpy.qos import ReliabilityPolicy
+
+    from ..ros import names
+    state, command = (node.resolve_topic_name(t) for t in (names.STATE, names.COMMAND))
+    pubs = {t: node.get_publishers_info_by_topic(t) for t in (state, command)}
+    subs = {t: node.get_subscriptions_info_by_topic(t) for t in (state, command)}
+
+    def has(infos, name: str) -> bool:
+        return any(i.node_name == name for i in infos)
+    checks = [(f"{CONTROLLER.name}'s start service", start.service_is_ready()),
+              (f"{SUPERVISOR.name}'s mode", seen["mode"] is not None),
+              (f"{CONTROLLER.name} publishing {command}", has(pubs[command], CONTROLLER.name))]
+    checks += [(f"{name} subscribing {state}", has(subs[state], name))
+               for name in (CONTROLLER.name, SUPERVISOR.name)]
+    if RECORDER.name in ours:  # matched from its side: it records what it receives
+        recorder = seen["recorded"][-1] if seen["recorded"] else {}
+        checks += [(f"{RECORDER.name} receiving {topic}",
+                    int(recorder.get(names.matched_publishers_key(topic), 0)) >= 1)
+                   for topic in (state, command)]
+    if drivers:
+        known = ours | {node.get_name()}
+        publishers = [i for i in pubs[state] if i.node_name not in known]
+        reliable = [i for i in publishers if i.qos_profile.reliability == ReliabilityPolicy.RELIABLE]
+        found = "" if reliable or not publishers else (
+            f" reliably (found best effort from {', '.join(i.node_name for i in publishers)})")
+        checks += [(f"the motor drivers publishing {state}{found}", bool(reliable)),
+                   (f"the motor drivers subscribing {command}",
+                    any(i.node_name not in known for i in subs[command]))]
+    else:
+        checks += [(f"{SIM.name} publishing {state}", has(pubs[state], SIM.name)),
+                   (f"{SIM.name} subscribing {command}", has(subs[command], SIM.name))]
+    return [what for what, ok in checks if not ok]
 
 
 def _terminate(signum, frame):
@@ -194,19 +242,24 @@ def run_mission(ms, args, progress) -> tuple[int, dict]:
                                                        supervision, bag, specs)))
         procs = start_nodes(specs, params_path, domain, tmp)
         try:
-            code, result = _orchestrate(domain, procs, pl, args, progress, bag is not None)
+            code, result = _orchestrate(domain, procs, pl, args, progress)
         finally:
             codes = stop_nodes(procs)
         result.update(mode=args.mode, ros_domain_id=domain, node_exit_codes=codes)
         if run_dir is not None:
             result.update(run_dir=str(run_dir), bag_path=str(bag))
             (run_dir / "summary.json").write_text(json.dumps(jsonable(result), indent=2))
-        if code == EXIT_STARTUP:
-            result["node_logs"] = {n: (tmp / f"{n}.log").read_text()[-2000:] for n, _ in procs}
+        killed = [n for n, c in codes.items() if c == -signal.SIGKILL]
+        if killed:
+            result["killed_after_grace"] = killed
+        if code == EXIT_STARTUP or killed:
+            result["node_logs"] = {n: (tmp / f"{n}.log").read_text()[-4000:] for n, _ in procs
+                                   if code == EXIT_STARTUP or n in killed}
         return code, result
 
 
-def _orchestrate(domain, procs, pl, args, progress, recording: bool):
+def _orchestrate(domain, procs, pl, args, progress):
+    ours = {spec.name for spec in NODES if spec.executable in dict(procs)}  # node names
     os.environ.update(node_environment(domain))
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -246,16 +299,7 @@ def _orchestrate(domain, procs, pl, args, progress, recording: bool):
             dead = [(n, p.returncode) for n, p in procs if p.poll() is not None]
             if dead:
                 return EXIT_STARTUP, {"error": f"node(s) ended during start-up: {dead}"}
-            plant = "the motor drivers" if args.mode == DRIVERS else SIM.name
-            missing = [what for what, ok in (
-                (f"{CONTROLLER.name}'s start service", start.service_is_ready()),
-                (f"{SUPERVISOR.name}'s mode", seen["mode"] is not None),
-                (f"{plant} publishing /{names.STATE}", node.count_publishers(names.STATE) >= 1),
-                (f"{plant} subscribing /{names.COMMAND}",
-                 node.count_subscribers(names.COMMAND) >= 1 + recording),
-                ("every state subscriber", node.count_subscribers(names.STATE) >= 2 + recording),
-                (f"{CONTROLLER.name} publishing /{names.COMMAND}",
-                 node.count_publishers(names.COMMAND) >= 1)) if not ok]
+            missing = _missing(node, start, seen, ours, args.mode == DRIVERS)
             if not missing:
                 break
             if time.monotonic() > deadline:
@@ -286,7 +330,7 @@ def _orchestrate(domain, procs, pl, args, progress, recording: bool):
                                                f"{seen['phase']})"}
         summary = json.loads(seen["summary"])
         summary["mission_wall_s"] = wall = time.monotonic() - started  # start to summary
-        if recording:
+        if RECORDER.name in ours:
             _drain(node, procs, seen)
         summary["step_rate_hz"] = summary["steps"] / wall if wall > 0 else math.nan
         code = EXIT_COMPLETE if summary.get("outcome") == "complete" else EXIT_TRIP

@@ -27,6 +27,19 @@ TOPIC_TYPES = {  # the contract's topics and their message types
     SUMMARY: "std_msgs/msg/String",
 }
 TOPICS = tuple(TOPIC_TYPES)
+
+
+def recorded_count_key(topic: str) -> str:
+    """The recorder's diagnostics key for its message count of `topic` (in the root
+    namespace)."""
+    return f"messages /{topic.lstrip('/')}"
+
+
+def matched_publishers_key(topic: str) -> str:
+    """The recorder's diagnostics key for the publishers its subscription to `topic`
+    has matched (found in the graph is not yet matched)."""
+    return f"publishers /{topic.lstrip('/')}"
+
 SERVICES = (START, HOLD, RESUME, ABORT, RESET)
 
 HUB = "hub"  # revolute: position theta, velocity theta_dot, effort hub torque

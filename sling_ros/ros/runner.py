@@ -2,6 +2,8 @@
 KeyboardInterrupt, SIGTERM ExternalShutdownException; both end the node cleanly."""
 from __future__ import annotations
 
+import faulthandler
+import signal
 import sys
 from typing import Callable
 
@@ -14,7 +16,11 @@ from ..core.errors import SlingError
 EXIT_BAD_CONFIG = 2
 
 
+DUMP_STACKS = signal.SIGUSR1  # `sling run` sends it to a node that ignored SIGINT, then kills it
+
+
 def run_node(make: Callable[[], Node], args: list[str] | None = None) -> int:
+    faulthandler.register(DUMP_STACKS, all_threads=True)  # every thread's stack to stderr
     rclpy.init(args=args)
     node = None
     try:

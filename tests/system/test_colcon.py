@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from sling_ros.nodes import NODES, SIM
+from sling_ros.nodes import NODES, RECORDER, SIM
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = "sling_ros"
@@ -188,10 +188,12 @@ def test_installed_launch_file_starts_every_node(built, monkeypatch):
         mission, *rest = node["parameters"]
         assert isinstance(mission, _LaunchConfiguration) and mission.name == "mission"
         has_mode = any(p.name == "mode" for p in spec_.params)
-        assert [set(d) for d in rest] == ([{"mode"}] if has_mode else [])
-        if has_mode:
-            assert rest[0]["mode"].name == "mode"
-    assert sum(1 for n in nodes if len(n["parameters"]) > 1) == 1  # mode: the simulator only
+        want = [{"mode"}] * has_mode + [{"use_sim_time"}] * (spec_ is RECORDER)
+        assert [set(d) for d in rest] == want
+        for overrides in rest:  # each follows its launch argument (use_sim_time: sim)
+            ((key, value),) = overrides.items()
+            assert value.name == {"mode": "mode", "use_sim_time": "sim"}[key]
+    assert sum(1 for n in nodes if any("mode" in d for d in n["parameters"][1:])) == 1
     # sim:=false leaves out the simulator and nothing else
     conditional = {n["executable"]: n["condition"] for n in nodes if n["condition"] is not None}
     assert list(conditional) == [SIM.executable]

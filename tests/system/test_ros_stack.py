@@ -49,7 +49,7 @@ def assert_same_as_offline(result: dict, name: str):
 def test_lockstep_fig4_reproduces_the_offline_run_and_the_paper_and_is_recorded(tmp_path):
     code, result = sling_run("paper_fig4", "--runs-dir", str(tmp_path))
     assert code == 0 and result["outcome"] == "complete" and result["mode"] == "lockstep"
-    assert set(result["node_exit_codes"].values()) == {0}
+    assert set(result["node_exit_codes"].values()) == {0}, result.get("node_logs")
     run_dir = Path(result["run_dir"])
     assert run_dir.parent == tmp_path and run_dir.name.endswith("-A")
     assert json.loads((run_dir / "summary.json").read_text())["steps"] == result["steps"]
@@ -91,7 +91,7 @@ def test_realtime_run_completes_a_lab_mission():
     code, result = sling_run("lab_tabletop", "--mode", "realtime", "--real-time-factor", "5",
                              timeout=120.0)
     assert code == 0 and result["outcome"] == "complete" and result["mode"] == "realtime"
-    assert set(result["node_exit_codes"].values()) == {0}
+    assert set(result["node_exit_codes"].values()) == {0}, result.get("node_logs")
     assert [p["name"] for p in result["phases"]] == ["initial_spin", "deployment", "final_spin"]
     assert result["final_length_m"] == pytest.approx(1.0, rel=1e-6)
     # commands held across late wall-clock ticks make it differ from lockstep, but not much
@@ -105,7 +105,7 @@ def test_a_tension_trip_holds_or_aborts_and_every_process_exits_cleanly(action):
     code, result = sling_run("lab_tabletop", "--tension-trip", str(0.6 * peak),
                              "--trip-action", action, timeout=120.0)
     assert code == 1
-    assert set(result["node_exit_codes"].values()) == {0}
+    assert set(result["node_exit_codes"].values()) == {0}, result.get("node_logs")
     events = [e["event"] for e in result["events"]]
     assert any(e.startswith("tension trip") for e in events)
     if action == "hold":
@@ -144,9 +144,13 @@ def test_motor_drivers_replace_the_simulator(tmp_path):
                   for topic, _, m in messages if topic == "/sling/joint_states"}
         commands = [m for topic, _, m in messages if topic == "/sling/joint_commands"]
         assert len(commands) >= result["steps"]
-        assert all(c.header.stamp.sec * 10**9 + c.header.stamp.nanosec in states for c in commands)
+        answered = [c.header.stamp.sec * 10**9 + c.header.stamp.nanosec for c in commands]
+        # the state the controller held at the start may predate the recorder's match
+        assert set(answered) - states <= {answered[0]}
         # no simulator of ours: the bag is stamped on the wall clock, during the run
-        assert all(started <= t / 1e9 <= time.time() for _, t, _ in messages)
+        ended = time.time()
+        outside = [(topic, t) for topic, t, _ in messages if not started <= t / 1e9 <= ended]
+        assert not outside, f"{len(outside)} receive times outside {started}..{ended}: {outside[:5]}"
     finally:
         drivers.send_signal(signal.SIGINT)
         try:
@@ -168,3 +172,54 @@ def test_drivers_mode_needs_a_domain_and_says_what_is_missing():
     assert "the motor drivers publishing /sling/joint_states" in result["error"]
     assert "the motor drivers subscribing /sling/joint_commands" in result["error"]
     assert "start service" not in result["error"]  # the controller did come up
+
+
+def test_drivers_publishing_best_effort_are_named(monkeypatch):
+    """A plant whose state the contract's reliable subscriptions cannot match is
+    refused at start-up, naming it, instead of a run that never starts moving."""
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import JointState
+
+    from sling_ros.ros import names, qos
+    with ros_domain(None) as domain:
+        pass
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    rig = rclpy.create_node("rig_drivers", context=context)
+    rig.create_publisher(JointState, names.STATE, qos_profile_sensor_data)
+    rig.create_subscription(JointState, names.COMMAND, lambda msg: None, qos.STREAM)
+    try:
+        code, result = sling_run("lab_tabletop", "--mode", "drivers", "--domain", str(domain),
+                                 "--startup-timeout", "5", timeout=60.0)
+    finally:
+        rig.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert code == 2
+    assert ("the motor drivers publishing /sling/joint_states reliably (found best effort "
+            "from rig_drivers)") in result["error"]
+    assert "subscribing /sling/joint_commands" not in result["error"]  # that part is there
+
+
+def test_a_node_that_ignores_sigint_is_killed_after_printing_its_stacks(tmp_path, monkeypatch):
+    """stop_nodes on a process that, like a hung node, ignores SIGINT: it gets the
+    nodes' stack-dump signal (registered as run_node registers it), then SIGKILL."""
+    from sling_ros.cli import run
+    monkeypatch.setattr(run, "STOP_GRACE", 0.5)
+    log = tmp_path / "hung.log"
+    script = ("import faulthandler, signal, sys, time\n"
+              "faulthandler.register(signal.SIGUSR1, all_threads=True)\n"
+              "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+              "print('ready', flush=True)\n"
+              "def stuck_in_publish():\n    time.sleep(60)\n"
+              "stuck_in_publish()\n")
+    with log.open("w") as out:
+        proc = subprocess.Popen([sys.executable, "-c", script], stdout=out, stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 20
+    while "ready" not in log.read_text():
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.05)
+    assert run.DUMP_STACKS == signal.SIGUSR1
+    assert run.stop_nodes([("hung", proc)]) == {"hung": -signal.SIGKILL}
+    assert "in stuck_in_publish" in log.read_text()
