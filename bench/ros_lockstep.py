@@ -9,10 +9,12 @@ shared: compare the ratio, not the rates alone).
   with a command carrying the same stamp, N times, after a warm-up.
 - lockstep_rate_hz: `sling run` of the Fig. 4 mission in lockstep (simulator,
   controller, supervisor listening): its own `step_rate_hz`, steps over the wall
-  time from the start request to the supervisor's summary (discovery excluded).
+  time from the start request to the supervisor's summary (discovery excluded),
+  with --no-record as the target defines it; lockstep_recorded_rate_hz: the same
+  with the recorder (the default `sling run`).
 - ratio = lockstep / pingpong; target >= 0.6 (issue 3).
 - --fig5: wall time of `sling run` on the Fig. 5 mission (58 h of sim time) end to
-  end, start-up included; target < 180 s.
+  end, start-up and recording included; target < 180 s.
 Every process is ended by its PID; every wait is bounded.
 """
 from __future__ import annotations
@@ -22,6 +24,7 @@ import json
 import os
 import statistics
 import subprocess
+import tempfile
 import sys
 import time
 from pathlib import Path
@@ -93,11 +96,14 @@ def pingpong(domain: int, n: int, warmup: int = 300, timeout: float = 60.0) -> f
         stop_nodes([("echo", proc)])  # SIGINT, then SIGKILL after a grace
 
 
-def sling_run(config: str, domain: int, timeout: float) -> tuple[float, dict]:
+def sling_run(config: str, domain: int, timeout: float, record: bool) -> tuple[float, dict]:
+    """`sling run` of a mission; recorded (the default) into a scratch runs directory."""
     t0 = time.perf_counter()
-    out = subprocess.run([SLING, "run", "--config", str(ROOT / "config" / config), "--json",
-                          "--domain", str(domain), "--timeout", str(timeout)],
-                         capture_output=True, text=True, timeout=timeout + 60)
+    with tempfile.TemporaryDirectory(prefix="sling-bench-runs-") as runs:
+        recording = ["--runs-dir", runs] if record else ["--no-record"]
+        out = subprocess.run([SLING, "run", "--config", str(ROOT / "config" / config), "--json",
+                              "--domain", str(domain), "--timeout", str(timeout), *recording],
+                             capture_output=True, text=True, timeout=timeout + 60)
     if out.returncode != 0:
         raise RuntimeError(f"sling run {config} exited {out.returncode}:\n{out.stderr[-3000:]}")
     return time.perf_counter() - t0, json.loads(out.stdout)
@@ -113,15 +119,18 @@ def main() -> int:
     args = parser.parse_args()
     os.environ.update(ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     load_before = os.getloadavg()
-    pings, steps = [], []
+    pings, steps, recorded = [], [], []
     for _ in range(args.repeat):
         pings.append(pingpong(args.domain, args.n))
-        steps.append(sling_run("paper_fig4.yaml", args.domain - 1, 300.0)[1]["step_rate_hz"])
+        steps.append(sling_run("paper_fig4.yaml", args.domain - 1, 300.0, False)[1]["step_rate_hz"])
+        recorded.append(sling_run("paper_fig4.yaml", args.domain - 1, 300.0, True)[1][
+            "step_rate_hz"])
     result = {"pingpong_rate_hz": statistics.median(pings),
-              "lockstep_rate_hz": statistics.median(steps)}
+              "lockstep_rate_hz": statistics.median(steps),
+              "lockstep_recorded_rate_hz": statistics.median(recorded)}
     result["ratio"] = result["lockstep_rate_hz"] / result["pingpong_rate_hz"]
     if args.fig5:
-        wall, summary = sling_run("paper_fig5.yaml", args.domain - 2, 900.0)
+        wall, summary = sling_run("paper_fig5.yaml", args.domain - 2, 900.0, True)
         result.update(fig5_wall_s=wall, fig5_steps=summary["steps"],
                       fig5_step_rate_hz=summary["step_rate_hz"])
     result["load_average"] = [load_before, os.getloadavg()]
@@ -134,11 +143,14 @@ def main() -> int:
     print("| measurement | value | target |")
     print("|---|---|---|")
     print(f"| pingpong_rate_hz | {result['pingpong_rate_hz']:.0f} | |")
-    print(f"| lockstep_rate_hz (Fig. 4, 1966 steps) | {result['lockstep_rate_hz']:.0f} | |")
+    print(f"| lockstep_rate_hz (Fig. 4, 1966 steps, --no-record) | "
+          f"{result['lockstep_rate_hz']:.0f} | |")
     print(f"| ratio | {result['ratio']:.2f} | >= {TARGET_RATIO} "
           f"({'met' if result['ratio'] >= TARGET_RATIO else 'NOT met'}) |")
+    print(f"| lockstep_recorded_rate_hz (the same, recorded) | "
+          f"{result['lockstep_recorded_rate_hz']:.0f} | |")
     if args.fig5:
-        print(f"| Fig. 5 through ROS, wall (s) | {result['fig5_wall_s']:.1f} "
+        print(f"| Fig. 5 through ROS, recorded, wall (s) | {result['fig5_wall_s']:.1f} "
               f"({result['fig5_steps']} steps, {result['fig5_step_rate_hz']:.0f} steps/s) "
               f"| < {TARGET_FIG5_S:g} ({'met' if result['fig5_wall_s'] < TARGET_FIG5_S else 'NOT met'}) |")
     return 0
