@@ -3,6 +3,7 @@ controller. Tracks the mission phase (and flags disagreement with the
 controller's), filters the tension against a warning and a trip threshold with
 a latched trip that holds or aborts until reset, publishes /diagnostics
 (OK / WARN / ERROR, STALE when state stops) and, at the end, the mission summary.
+Its account begins with the state the controller's first command answers.
 """
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import json
 import math
 import sys
 import time
+from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
@@ -29,6 +31,7 @@ from .ros.runner import run_node
 
 SPEC = SUPERVISOR
 DIAGNOSTICS_PERIOD = 0.5  # s wall
+STATES_BEFORE_START = 1000  # kept until the first command says which one the mission starts at
 
 
 class SupervisorNode(Node):
@@ -51,10 +54,15 @@ class SupervisorNode(Node):
         self.last_state_wall: float | None = None
         self.sim_time = -math.inf
         self.bad_states = 0
+        # The mission starts with the state the first command answers: motor drivers
+        # stream states before the start, so those are held until a command shows it.
+        self.started = False
+        self.before_start: deque = deque(maxlen=STATES_BEFORE_START)
         self.mode_pub = self.create_publisher(String, names.SUPERVISOR_MODE, qos.LATCHED)
         self.summary_pub = self.create_publisher(String, names.SUMMARY, qos.LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
         self.create_subscription(JointState, names.STATE, self.on_state, qos.STREAM)
+        self.create_subscription(JointState, names.COMMAND, self.on_command, qos.STREAM)
         self.create_subscription(String, names.PHASE, self.on_phase, qos.LATCHED)
         for name, handler in ((names.HOLD, self.on_hold), (names.RESUME, self.on_resume),
                               (names.ABORT, self.on_abort), (names.RESET, self.on_reset)):
@@ -107,14 +115,31 @@ class SupervisorNode(Node):
     def on_phase(self, msg: String) -> None:
         self.controller_phase = msg.data
 
+    def on_command(self, msg: JointState) -> None:
+        if self.started:
+            return
+        self.started = True
+        start = convert.seconds(msg.header.stamp)
+        for sample in sorted(self.before_start, key=lambda sample: sample[0]):
+            if sample[0] >= start:
+                self.take(*sample)
+        self.before_start.clear()
+
     def on_state(self, msg: JointState) -> None:
         try:
-            t, state, torque, tension = convert.state_from_message(msg)
+            sample = convert.state_from_message(msg)
         except convert.MessageError as exc:
             self.bad_states += 1
             self.get_logger().error(f"state ignored: {exc}", throttle_duration_sec=1.0)
             return
         self.last_state_wall = time.monotonic()
+        if self.started:
+            self.take(*sample)
+        else:
+            self.before_start.append(sample)
+
+    def take(self, t: float, state, torque: float, tension: float) -> None:
+        """One state of the mission into the phase tracker, the ledger and the protection."""
         if self.summary_sent or t <= self.sim_time:
             return  # after the end, or a state offered again (lockstep resend)
         self.sim_time = t

@@ -53,15 +53,18 @@ def read_run(bag: Path):
                 raise ReportError(f"{bag}: the bag holds no sling mission (custom_data "
                                   "'sling.mission'); was it written by sling_recorder?")
             mission = mission_from_dict(read_yaml(custom["sling.mission"]))
-            wanted = [c for c in reader.connections
-                      if c.topic in ("/" + names.STATE, "/" + names.SUMMARY)]
-            samples, summary = {}, None
+            topics = ["/" + t for t in (names.STATE, names.COMMAND, names.SUMMARY)]
+            wanted = [c for c in reader.connections if c.topic in topics]
+            samples, summary, start = {}, None, None
             for conn, _, raw in reader.messages(connections=wanted):
                 msg = reader.deserialize(raw, conn.msgtype)
                 if conn.topic == "/" + names.SUMMARY:
                     summary = json.loads(msg.data)
                     continue
                 ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                if conn.topic == "/" + names.COMMAND:
+                    start = ns if start is None else min(start, ns)
+                    continue
                 i = {n: k for k, n in enumerate(msg.name)}
                 hub, reel, swing = (i[j] for j in names.STATE_JOINTS)
                 p, v, e = msg.position, msg.velocity, msg.effort
@@ -71,9 +74,11 @@ def read_run(bag: Path):
         raise
     except Exception as exc:  # rosbags raises its own errors for truncated or foreign files
         raise ReportError(f"{bag}: cannot read the bag: {exc}") from None
-    if not samples:
-        raise ReportError(f"{bag}: the bag holds no {names.STATE} messages")
-    return mission, [samples[k] for k in sorted(samples)], summary
+    # as the supervisor does: the mission starts with the state the first command answers
+    kept = sorted(k for k in samples if start is None or k >= start)
+    if not kept:
+        raise ReportError(f"{bag}: the bag holds no {names.STATE} messages of the mission")
+    return mission, [samples[k] for k in kept], summary
 
 
 def measure(mission, samples):

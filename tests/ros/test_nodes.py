@@ -310,3 +310,68 @@ def test_recorder_has_every_message_of_a_lockstep_mission(ros, tmp_path):
     from tests.rosbag2_format import check_bag
     assert len(check_bag(tmp_path / "bag")) == len(messages)
     assert qos_of["/sling/phase"][0]["durability"] == "transient_local"
+
+
+class StreamingDrivers(Node):
+    """A stand-in for motor drivers: a plant stepped on a wall-clock timer from power-on,
+    whether or not anyone commands it, each command held until the next, every state
+    stamped on its own clock (here from an epoch-like origin)."""
+
+    ORIGIN = 1.7e9  # s
+
+    def __init__(self, ms):
+        from sling_ros.core.model import Plant, PlantParams
+        from sling_ros.core.scenarios import initial_conditions
+        super().__init__("rig_drivers")
+        ic = initial_conditions(ms)
+        self.plant = Plant(PlantParams.from_mission(ms), ic.state, ic.input_energy)
+        self.dt, self.k, self.command = ms.control_period, 0, (0.0, 0.0)
+        self.stamps: list[float] = []
+        self.commands: list[float] = []  # the stamps they answer
+        self.pub = self.create_publisher(JointState, names.STATE, qos.STREAM)
+        self.create_subscription(JointState, names.COMMAND, self.on_command, qos.STREAM)
+        self.create_timer(self.dt, self.tick)
+
+    def on_command(self, msg):
+        stamp, torque, winch_rate = convert.command_from_message(msg)
+        self.commands.append(stamp / 1e9)
+        self.command = (torque, winch_rate)
+
+    def tick(self):
+        if self.stamps:
+            self.plant.step(self.dt, *self.command)
+            self.k += 1
+        t = self.ORIGIN + self.k * self.dt
+        self.stamps.append(t)
+        self.pub.publish(convert.state_message(t, self.plant.measure()))
+
+
+def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_path):
+    """Drivers publish states before the start; the supervisor's account and the
+    report begin with the state the controller's first command answers."""
+    from sling_ros.cli.report import read_run
+    ms = mission("lab_tabletop")
+    params = node_params(ms, "drivers", 1.0, {}, tmp_path / "bag")
+    del params["sling_sim"]
+    ros(params)
+    drivers, ctrl, sup, rec, op = (StreamingDrivers(ms), ControlNode(), SupervisorNode(),
+                                   RecorderNode(), Operator())
+    ex = SingleThreadedExecutor()
+    for n in (drivers, ctrl, sup, rec, op):
+        ex.add_node(n)
+    try:
+        spin_until(ex, lambda: op.triggers[names.START].service_is_ready()
+                   and len(sup.before_start) > 30)  # states have streamed for a while
+        assert not sup.measured.rows
+        assert op.call(ex, names.START).success
+        spin_until(ex, lambda: len(drivers.commands) > 50 and len(sup.measured.rows) > 50)
+    finally:
+        for n in (drivers, ctrl, sup, rec, op):
+            n.destroy_node()  # the recorder closes its bag
+    start = drivers.commands[0]
+    assert start > drivers.stamps[0] + 20 * drivers.dt  # the drivers ran before the start
+    assert sup.measured.rows[0][0] == pytest.approx(start, abs=1e-6)
+    assert sup.tracker.transitions[0][1] == pytest.approx(start, abs=1e-6)
+    assert ctrl.controller.transitions[0][1] == pytest.approx(start, abs=1e-6)
+    _, samples, _ = read_run(tmp_path / "bag")
+    assert samples[0][0] == pytest.approx(start, abs=1e-6)
