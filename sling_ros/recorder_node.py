@@ -61,10 +61,10 @@ class RecorderNode(Node):
         if resolved in self.recording:
             return
         self.bag.add_topic(resolved, msgtype, [qos.to_rosbags(profile)])
-        self.recording[resolved] = self.create_subscription(message_class(msgtype), topic,
-                                 lambda raw, t=resolved: self.bag.write(
-                                     t, self.get_clock().now().nanoseconds, raw),
-                                 profile, raw=True)
+        self.recording[resolved] = self.create_subscription(
+            message_class(msgtype), topic,
+            lambda raw, t=resolved: self.bag.write(t, self.get_clock().now().nanoseconds, raw),
+            profile, raw=True)
 
     def discover(self) -> None:
         """Subscribe to extra topics once a publisher shows their type and QoS."""

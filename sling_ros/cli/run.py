@@ -19,6 +19,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import deque
 from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
@@ -271,7 +272,7 @@ def _orchestrate(domain, procs, pl, args, progress):
     rclpy.init(args=[])
     node = Node("sling_run")
     seen = {"summary": None, "phase": "waiting", "mode": None, "sim_time": 0.0,
-            "protection": "ok", "recorded": []}
+            "protection": "ok", "recorded": deque(maxlen=10)}  # the recorder's last reports
 
     def on_diag(msg):
         for st in msg.status:
