@@ -23,7 +23,8 @@ from std_srvs.srv import Trigger
 from .core.planner import plan
 from .core.scenarios import ABORTED, COMPLETE
 from .core.simulate import jsonable
-from .core.supervision import MeasuredRun, PhaseTracker, TensionLimits, TensionMonitor
+from .core.supervision import (MeasuredRun, PhaseTracker, TensionLimits, TensionMonitor,
+                               mission_clock_offset)
 from .nodes import SUPERVISOR
 from .ros import convert, names, qos
 from .ros.params import declare_checked, declare_mission
@@ -56,7 +57,8 @@ class SupervisorNode(Node):
         self.bad_states = 0
         # The mission starts with the state the first command answers: motor drivers
         # stream states before the start, so those are held until a command shows it.
-        self.started = False
+        # From then on times are mission times (stamp - clock_offset).
+        self.clock_offset: float | None = None
         self.before_start: deque = deque(maxlen=STATES_BEFORE_START)
         self.mode_pub = self.create_publisher(String, names.SUPERVISOR_MODE, qos.LATCHED)
         self.summary_pub = self.create_publisher(String, names.SUMMARY, qos.LATCHED)
@@ -116,13 +118,14 @@ class SupervisorNode(Node):
         self.controller_phase = msg.data
 
     def on_command(self, msg: JointState) -> None:
-        if self.started:
+        if self.clock_offset is not None:
             return
-        self.started = True
         start = convert.seconds(msg.header.stamp)
-        for sample in sorted(self.before_start, key=lambda sample: sample[0]):
-            if sample[0] >= start:
-                self.take(*sample)
+        self.clock_offset = mission_clock_offset(
+            self.mission, msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+        for t, *rest in sorted(self.before_start, key=lambda sample: sample[0]):
+            if t >= start:
+                self.take(t - self.clock_offset, *rest)
         self.before_start.clear()
 
     def on_state(self, msg: JointState) -> None:
@@ -133,13 +136,15 @@ class SupervisorNode(Node):
             self.get_logger().error(f"state ignored: {exc}", throttle_duration_sec=1.0)
             return
         self.last_state_wall = time.monotonic()
-        if self.started:
-            self.take(*sample)
-        else:
+        if self.clock_offset is None:
             self.before_start.append(sample)
+        else:
+            t, *rest = sample
+            self.take(t - self.clock_offset, *rest)
 
     def take(self, t: float, state, torque: float, tension: float) -> None:
-        """One state of the mission into the phase tracker, the ledger and the protection."""
+        """One state at mission time `t` into the phase tracker, the ledger and the
+        protection."""
         if self.summary_sent or t <= self.sim_time:
             return  # after the end, or a state offered again (lockstep resend)
         self.sim_time = t

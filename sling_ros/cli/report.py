@@ -18,7 +18,7 @@ from ..core.errors import SlingError
 from ..core.model import SlingState
 from ..core.scenarios import COMPLETE
 from ..core.simulate import jsonable, simulate
-from ..core.supervision import MeasuredRun, PhaseTracker
+from ..core.supervision import MeasuredRun, PhaseTracker, mission_clock_offset
 
 
 class ReportError(SlingError):
@@ -74,11 +74,13 @@ def read_run(bag: Path):
         raise
     except Exception as exc:  # rosbags raises its own errors for truncated or foreign files
         raise ReportError(f"{bag}: cannot read the bag: {exc}") from None
-    # as the supervisor does: the mission starts with the state the first command answers
+    # as the supervisor does: the mission starts with the state the first command
+    # answers, and its times are mission times
     kept = sorted(k for k in samples if start is None or k >= start)
     if not kept:
         raise ReportError(f"{bag}: the bag holds no {names.STATE} messages of the mission")
-    return mission, [samples[k] for k in kept], summary
+    offset = 0.0 if start is None else mission_clock_offset(mission, start)
+    return mission, [(samples[k][0] - offset, *samples[k][1:]) for k in kept], summary
 
 
 def measure(mission, samples):

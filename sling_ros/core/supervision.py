@@ -12,8 +12,15 @@ import numpy as np
 from .config import Mission
 from .model import PlantParams, SlingState, kinetic_energy
 from .planner import Plan, plan
-from .scenarios import COMPLETE, LENGTH_TOL, RATE_TOL
-from .simulate import summarize
+from .scenarios import COMPLETE, LENGTH_TOL, RATE_TOL, initial_conditions
+from .simulate import nanoseconds, summarize
+
+
+def mission_clock_offset(ms: Mission, start_ns: int) -> float:
+    """Plant stamp minus mission time (s). The state the first command answers is the
+    mission's initial time: 0 s offset for the simulator, whose clock is mission time;
+    the clock's own origin for motor drivers (e.g. the epoch)."""
+    return (start_ns - nanoseconds(initial_conditions(ms).time)) / 1e9
 
 
 class PhaseTracker:

@@ -350,6 +350,7 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
     """Drivers publish states before the start; the supervisor's account and the
     report begin with the state the controller's first command answers."""
     from sling_ros.cli.report import read_run
+    from sling_ros.core.scenarios import initial_conditions
     ms = mission("lab_tabletop")
     params = node_params(ms, "drivers", 1.0, {}, tmp_path / "bag")
     del params["sling_sim"]
@@ -370,8 +371,13 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
             n.destroy_node()  # the recorder closes its bag
     start = drivers.commands[0]
     assert start > drivers.stamps[0] + 20 * drivers.dt  # the drivers ran before the start
-    assert sup.measured.rows[0][0] == pytest.approx(start, abs=1e-6)
-    assert sup.tracker.transitions[0][1] == pytest.approx(start, abs=1e-6)
-    assert ctrl.controller.transitions[0][1] == pytest.approx(start, abs=1e-6)
+    assert ctrl.controller.transitions[0][1] == pytest.approx(start, abs=1e-6)  # stamps
+    # the supervisor's and the report's account: mission time from the answered state
+    t0 = initial_conditions(ms).time
+    assert sup.measured.rows[0][0] == pytest.approx(t0, abs=1e-6)
+    assert sup.tracker.transitions[0][1] == pytest.approx(t0, abs=1e-6)
+    assert [row[0] for row in sup.measured.rows[:3]] == pytest.approx(
+        [t0, t0 + drivers.dt, t0 + 2 * drivers.dt], abs=1e-6)
     _, samples, _ = read_run(tmp_path / "bag")
-    assert samples[0][0] == pytest.approx(start, abs=1e-6)
+    assert [s[0] for s in samples[:len(sup.measured.rows)]] == pytest.approx(
+        [row[0] for row in sup.measured.rows], abs=1e-9)

@@ -6,8 +6,9 @@ import pytest
 
 from sling_ros.core.model import Plant, PlantParams, SlingState
 from sling_ros.core.scenarios import ABORTED, COMPLETE, MissionController, initial_conditions
-from sling_ros.core.simulate import sample_time
-from sling_ros.core.supervision import MeasuredRun, PhaseTracker, TensionLimits, TensionMonitor
+from sling_ros.core.simulate import nanoseconds, sample_time
+from sling_ros.core.supervision import (MeasuredRun, PhaseTracker, TensionLimits, TensionMonitor,
+                                       mission_clock_offset)
 from tests.conftest import closed_loop, mission
 
 
@@ -88,3 +89,11 @@ def test_hold_resume_continues_the_schedule_and_abort_stops():
     ctrl.abort(t)
     cmd = ctrl.command(t + dt, plant.state)
     assert ctrl.aborted and cmd.phase == ABORTED and (cmd.torque, cmd.winch_rate) == (0.0, 0.0)
+
+
+def test_mission_clock_offset_is_zero_on_the_simulators_clock_and_the_origin_on_a_drivers():
+    for name in ("paper_fig5", "lab_tabletop"):  # a spin-up before the first sample, and none
+        ms = mission(name)
+        t0 = initial_conditions(ms).time
+        assert mission_clock_offset(ms, nanoseconds(t0)) == 0.0  # exactly: times unchanged
+        assert mission_clock_offset(ms, nanoseconds(t0) + 1_700_000_000 * 10**9) == 1.7e9
