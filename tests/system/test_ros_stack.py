@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from sling_ros.cli.run import executable, node_environment, node_params, ros_domain
+from sling_ros.cli.run import (DOMAINS, RunError, executable, node_environment, node_params,
+                               ros_domain)
 from sling_ros.core.config import load_mission
 from sling_ros.nodes import CONTROLLER, RECORDER, SIM, SUPERVISOR
 from sling_ros.ros.params import params_file
@@ -116,12 +117,23 @@ def test_a_tension_trip_holds_or_aborts_and_every_process_exits_cleanly(action):
         assert "mode abort: tension trip" in events
 
 
+def explicit_domain() -> int:
+    """A ROS domain that no run holds and that `sling run` never picks by itself, so
+    its lock can be let go for `sling run --domain` to take without a race."""
+    for domain in range(DOMAINS[-1] + 1, DOMAINS[-1] + 21):
+        try:
+            with ros_domain(domain):
+                return domain
+        except RunError:
+            continue
+    raise RuntimeError("every explicit test domain is held")
+
+
 def test_motor_drivers_replace_the_simulator(tmp_path):
     """`--mode drivers`: a plant started apart from `sling run` (here the simulator
     process in realtime mode, standing in for motor drivers) serves the topics; the
     controller, supervisor and recorder run against it unchanged and leave it running."""
-    with ros_domain(None) as domain:
-        pass  # a domain no other run holds; `sling run --domain` locks it again
+    domain = explicit_domain()
     params = tmp_path / "drivers.params.yaml"
     params.write_text(params_file(node_params(mission("lab_tabletop"), "realtime", 5.0, {},
                                               specs=(SIM,))))
@@ -163,8 +175,7 @@ def test_motor_drivers_replace_the_simulator(tmp_path):
 def test_drivers_mode_needs_a_domain_and_says_what_is_missing():
     code, result = sling_run("lab_tabletop", "--mode", "drivers", timeout=60.0)
     assert code == 2 and "--domain" in result["error"]
-    with ros_domain(None) as domain:
-        pass
+    domain = explicit_domain()
     code, result = sling_run("lab_tabletop", "--mode", "drivers", "--domain", str(domain),
                              "--startup-timeout", "4", timeout=60.0)
     assert code == 2
@@ -182,8 +193,7 @@ def test_drivers_publishing_best_effort_are_named(monkeypatch):
     from sensor_msgs.msg import JointState
 
     from sling_ros.ros import names, qos
-    with ros_domain(None) as domain:
-        pass
+    domain = explicit_domain()
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
