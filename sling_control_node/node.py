@@ -28,7 +28,6 @@ class ControlNode(Node):
         self.mission = declare_mission(self)
         self.controller = MissionController(self.mission)
         self.started = False
-        self.waiting_state: JointState | None = None  # the last state seen before start
         self.mode = names.MODE_RUN
         self.announced = None
         self.sent = 0  # commands published
@@ -48,10 +47,11 @@ class ControlNode(Node):
     def on_start(self, request, response):
         response.success = not self.started
         response.message = "mission started" if not self.started else "already started"
-        if not self.started:
-            self.started = True
-            if self.waiting_state is not None:  # answer it now: lockstep need not wait for a resend
-                self.on_state(self.waiting_state)
+        # The first command answers the next state, not one seen before the start: that
+        # one may predate the recorder (and the supervisor) having matched the plant,
+        # and the mission would start from a state missing from their account. The
+        # simulator re-offers its state every 0.25 s; drivers stream theirs.
+        self.started = True
         return response
 
     def on_mode(self, msg: String) -> None:
@@ -59,7 +59,6 @@ class ControlNode(Node):
 
     def on_state(self, msg: JointState) -> None:
         if not self.started:
-            self.waiting_state = msg
             return
         try:
             t, state, _, _ = convert.state_from_message(msg)

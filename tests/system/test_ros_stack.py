@@ -157,8 +157,7 @@ def test_motor_drivers_replace_the_simulator(tmp_path):
         commands = [m for topic, _, m in messages if topic == "/sling/joint_commands"]
         assert len(commands) >= result["steps"]
         answered = [c.header.stamp.sec * 10**9 + c.header.stamp.nanosec for c in commands]
-        # the state the controller held at the start may predate the recorder's match
-        assert set(answered) - states <= {answered[0]}
+        assert set(answered) <= states  # the first answered state too: it followed the start
         # no simulator of ours: the bag is stamped on the wall clock, during the run
         ended = time.time()
         outside = [(topic, t) for topic, t, _ in messages if not started <= t / 1e9 <= ended]
