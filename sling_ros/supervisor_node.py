@@ -121,8 +121,7 @@ class SupervisorNode(Node):
         if self.clock_offset is not None:
             return
         start = convert.seconds(msg.header.stamp)
-        self.clock_offset = mission_clock_offset(
-            self.mission, msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+        self.clock_offset = mission_clock_offset(self.mission, convert.stamp_ns(msg.header.stamp))
         for t, *rest in sorted(self.before_start, key=lambda sample: sample[0]):
             if t >= start:
                 self.take(t - self.clock_offset, *rest)

@@ -44,7 +44,7 @@ def read_run(bag: Path):
     from rosbags.highlevel import AnyReader
 
     from ..recording import TYPESTORE
-    from ..ros import names
+    from ..ros import convert, names
     try:
         with AnyReader([bag], default_typestore=TYPESTORE) as reader:
             custom = yaml.safe_load((bag / "metadata.yaml").read_text())
@@ -61,7 +61,7 @@ def read_run(bag: Path):
                 if conn.topic == "/" + names.SUMMARY:
                     summary = json.loads(msg.data)
                     continue
-                ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                ns = convert.stamp_ns(msg.header.stamp)
                 if conn.topic == "/" + names.COMMAND:
                     start = ns if start is None else min(start, ns)
                     continue

@@ -21,9 +21,13 @@ def stamp(t: float) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
+def stamp_ns(msg_stamp: Time) -> int:
+    return msg_stamp.sec * 1_000_000_000 + msg_stamp.nanosec
+
+
 def seconds(msg_stamp: Time) -> float:
     """Stamp -> sim seconds, exactly as `core.simulate.sample_time` rounds them."""
-    return (msg_stamp.sec * 1_000_000_000 + msg_stamp.nanosec) / 1e9
+    return stamp_ns(msg_stamp) / 1e9
 
 
 def state_message(t: float, m: Measurement) -> JointState:
@@ -79,7 +83,7 @@ def command_from_message(msg: JointState) -> tuple[int, float, float]:
         torque, rate = msg.effort[i_hub], msg.velocity[i_reel]
     except IndexError:
         raise MessageError("command: effort[hub] and velocity[tether_reel] are required") from None
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, torque, rate
+    return stamp_ns(msg.header.stamp), torque, rate
 
 
 def status(name: str, level: bytes, message: str, values: dict) -> DiagnosticStatus:
