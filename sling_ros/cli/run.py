@@ -253,9 +253,10 @@ def run_mission(ms, args, progress) -> tuple[int, dict]:
         killed = [n for n, c in codes.items() if c == -signal.SIGKILL]
         if killed:
             result["killed_after_grace"] = killed
-        if code == EXIT_STARTUP or killed:
+        failed = [n for n, c in codes.items() if c != 0]  # killed, or ended by an error
+        if code == EXIT_STARTUP or failed:
             result["node_logs"] = {n: (tmp / f"{n}.log").read_text()[-4000:] for n, _ in procs
-                                   if code == EXIT_STARTUP or n in killed}
+                                   if code == EXIT_STARTUP or n in failed}
         return code, result
 
 
