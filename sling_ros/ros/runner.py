@@ -5,6 +5,7 @@ from __future__ import annotations
 import faulthandler
 import signal
 import sys
+import time
 from typing import Callable
 
 import rclpy
@@ -14,8 +15,7 @@ from rclpy.node import Node
 from ..core.errors import SlingError
 
 EXIT_BAD_CONFIG = 2
-
-
+STOP_SETTLE = 0.5  # s for a signal that cut an rclpy call short to show itself
 DUMP_STACKS = signal.SIGUSR1  # `sling run` sends it to a node that ignored SIGINT, then kills it
 
 
@@ -33,11 +33,25 @@ def run_node(make: Callable[[], Node], args: list[str] | None = None) -> int:
         print(f"{name}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_CONFIG
     except Exception:
-        if rclpy.ok():
+        if not _signal_stopping():
             raise
-        # a signal shut the context down while a callback was publishing: a clean stop
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _signal_stopping() -> bool:
+    """Whether a SIGINT or SIGTERM is ending the node. A take or publish that a signal
+    cuts short raises a plain error (rclpy's pybind11 layer: "Unable to convert call
+    argument"), before the signal's KeyboardInterrupt or context shutdown shows."""
+    deadline = time.monotonic() + STOP_SETTLE
+    try:
+        while rclpy.ok():
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+    except KeyboardInterrupt:
+        pass
+    return True
