@@ -381,3 +381,11 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
     _, samples, _ = read_run(tmp_path / "bag")
     assert [s[0] for s in samples[:len(sup.measured.rows)]] == pytest.approx(
         [row[0] for row in sup.measured.rows], abs=1e-9)
+
+
+def test_an_error_counts_as_a_signal_stop_only_when_rclpy_is_shutting_down(ros):
+    from sling_ros.ros import runner
+    ros(graph_params())
+    assert not runner._signal_stopping()  # a real error: re-raised after STOP_SETTLE
+    rclpy.shutdown()  # what SIGTERM does to the context
+    assert runner._signal_stopping()
