@@ -1,17 +1,19 @@
 """sling_ros: one ament_python package that also installs with plain pip.
 
-Dependencies are pinned here and nowhere else; the node list lives in
-sling_ros/nodes.py and is read back for the console scripts.
+Dependencies are pinned here and nowhere else; the version is package.xml's; the
+node list (sling_ros/nodes.py) gives the node packages and their executables.
 """
-from pathlib import Path
-
+import re
 import sys
+from pathlib import Path
 
 from setuptools import find_packages, setup
 
 ROOT = Path(__file__).parent
 sys.path.insert(0, str(ROOT))
 from sling_ros.nodes import NODES, PACKAGE  # noqa: E402  (the node list, without rclpy)
+
+VERSION = re.search(r"<version>(.+?)</version>", (ROOT / "package.xml").read_text()).group(1)
 
 
 def data_files():
@@ -30,11 +32,11 @@ def data_files():
 
 setup(
     name=PACKAGE,
-    version="0.1.0",
+    version=VERSION,
     description="Hardware-in-the-loop controller stack for a tether sling (ROS 2 Jazzy)",
     license="Apache-2.0",
     python_requires=">=3.10",
-    packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*", "sling_sim_node", "sling_control_node"]),
+    packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*", *(n.executable for n in NODES)]),
     data_files=data_files(),
     install_requires=[
         "ros-jazzy-rclpy[fastrtps]==7.1.6",
@@ -44,6 +46,7 @@ setup(
         "matplotlib==3.11.2",
         "PyYAML==6.0.4",
         "rosbags==0.11.9",
+        "numba==0.68.1",  # compiles the dynamics kernel (sling_ros/core/dynamics.py)
     ],
     extras_require={
         "test": ["pytest==9.2.0", "pytest-timeout==2.4.0", "sympy==1.14.0",

@@ -38,10 +38,11 @@ def main() -> int:
     from sensor_msgs.msg import JointState
 
     from sling_ros.core.config import load_mission
-    from sling_ros.core.model import Measurement, SlingState
+    from sling_ros.core.dynamics import SlingState
+    from sling_ros.core.plant import Measurement
     from sling_ros.nodes import RECORDER
-    from sling_ros.cli.run import stop_nodes
-    from sling_ros.recording import TYPESTORE
+    from sling_ros.launcher.processes import stop_nodes
+    from sling_ros.recording.bag import TYPESTORE
     from sling_ros.ros import convert, names, qos
     from sling_ros.ros.params import mission_parameters, params_file
     from rosbags.highlevel import AnyReader

@@ -64,8 +64,9 @@ def pingpong(domain: int, n: int, warmup: int = 300, timeout: float = 60.0) -> f
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from sling_ros.cli.run import stop_nodes
-    from sling_ros.core.model import Measurement, SlingState
+    from sling_ros.launcher.processes import stop_nodes
+    from sling_ros.core.dynamics import SlingState
+    from sling_ros.core.plant import Measurement
     from sling_ros.ros import convert, names, qos
     proc = subprocess.Popen([sys.executable, __file__, "_echo", str(domain)], env=os.environ)
     rclpy.init()

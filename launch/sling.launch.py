@@ -14,8 +14,8 @@ nodes then wait; start the mission with
     ros2 service call /sling/start std_srvs/srv/Trigger
 
 (hold/resume/abort/reset: the same call on /sling/hold, /sling/resume, ...).
-A params file holds one `<node name>: {ros__parameters: {...}}` block per node
-(or a `/**:` block for all), as `sling run` writes it.
+A params file holds the mission in a `/**:` block for every node and each node's
+own parameters under its name, as `sling run` and `sling params` write it.
 
 The launch imports stay in this file: the package never imports it.
 """
@@ -28,20 +28,14 @@ from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from sling_ros.nodes import NODES, RECORDER, SIM
+from sling_ros.nodes import NODES, PACKAGE, PLANT, RECORDING
 
-PACKAGE = "sling_ros"
 DEFAULT_MISSION = ("config", "ros", "paper_fig4.params.yaml")
-
-
-def _param(spec, name):
-    """The node-specific Param called `name` of a NodeSpec, or None."""
-    return next((p for p in spec.params if p.name == name), None)
 
 
 def generate_launch_description():
     share = get_package_share_directory(PACKAGE)
-    mode_param = next(_param(s, "mode") for s in NODES if _param(s, "mode") is not None)
+    mode_param = next(s.param("mode") for s in NODES if s.param("mode") is not None)
     mission = LaunchConfiguration("mission")
     mode = LaunchConfiguration("mode")
     actions = [
@@ -58,11 +52,11 @@ def generate_launch_description():
     sim = LaunchConfiguration("sim")
     for spec in NODES:
         parameters = [mission]
-        if _param(spec, "mode") is not None:
+        if spec.param("mode") is not None:
             parameters.append({"mode": mode})
-        if spec is RECORDER:  # receive times on sim time only when the simulator runs
+        if spec.role == RECORDING:  # receive times on sim time only when the simulator runs
             parameters.append({"use_sim_time": sim})
-        condition = IfCondition(sim) if spec is SIM else None
+        condition = IfCondition(sim) if spec.role == PLANT else None
         actions.append(Node(package=PACKAGE, executable=spec.executable, name=spec.name,
                             parameters=parameters, output="screen", condition=condition))
     return LaunchDescription(actions)

@@ -13,7 +13,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from sling_ros.core.scenarios import MissionController
+from sling_ros.core.controller import MissionController
+from sling_ros.core.phases import prepare
+from sling_ros.core.vocabulary import MODE_ABORT, MODE_HOLD, MODE_RUN, WAITING
 from sling_ros.nodes import CONTROLLER
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.params import declare_mission
@@ -26,9 +28,9 @@ class ControlNode(Node):
     def __init__(self):
         super().__init__(SPEC.name)
         self.mission = declare_mission(self)
-        self.controller = MissionController(self.mission)
+        self.controller = MissionController(prepare(self.mission))
         self.started = False
-        self.mode = names.MODE_RUN
+        self.mode = MODE_RUN
         self.announced = None
         self.sent = 0  # commands published
         self.cmd_pub = self.create_publisher(JointState, names.COMMAND, qos.STREAM)
@@ -36,7 +38,7 @@ class ControlNode(Node):
         self.create_subscription(JointState, names.STATE, self.on_state, qos.STREAM)
         self.create_subscription(String, names.SUPERVISOR_MODE, self.on_mode, qos.LATCHED)
         self.create_service(Trigger, names.START, self.on_start)
-        self.announce("waiting")
+        self.announce(WAITING)
 
     def announce(self, phase: str) -> None:
         if phase != self.announced:
@@ -61,19 +63,19 @@ class ControlNode(Node):
         if not self.started:
             return
         try:
-            t, state, _, _ = convert.state_from_message(msg)
+            sample = convert.state_from_message(msg)
         except convert.MessageError as exc:
             self.get_logger().error(f"state ignored, no command sent: {exc}",
                                     throttle_duration_sec=1.0)
             return
-        ctrl = self.controller
-        if self.mode == names.MODE_ABORT:
+        ctrl, t = self.controller, sample.t
+        if self.mode == MODE_ABORT:
             ctrl.abort(t)
-        elif self.mode == names.MODE_HOLD:
+        elif self.mode == MODE_HOLD:
             ctrl.hold(t)
         else:
             ctrl.resume(t)
-        cmd = ctrl.command(t, state)
+        cmd = ctrl.command(t, sample.state)
         self.cmd_pub.publish(convert.command_message(msg.header.stamp, cmd.torque, cmd.winch_rate))
         self.sent += 1
         self.announce(cmd.phase)

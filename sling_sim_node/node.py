@@ -19,9 +19,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from sling_ros.core.errors import CommandError
-from sling_ros.core.model import Plant, PlantParams
-from sling_ros.core.scenarios import initial_conditions
-from sling_ros.core.simulate import nanoseconds, sample_time
+from sling_ros.core.phases import prepare
+from sling_ros.core.plant import Plant
+from sling_ros.core.timebase import nanoseconds, sample_time
+from sling_ros.core.vocabulary import REALTIME
 from sling_ros.nodes import SIM
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.params import declare_checked, declare_mission
@@ -39,8 +40,9 @@ class SimNode(Node):
         self.mission = declare_mission(self)
         opts = declare_checked(self, SPEC.params)
         self.mode, self.rtf = opts["mode"], opts["real_time_factor"]
-        ic = initial_conditions(self.mission)
-        self.plant = Plant(PlantParams.from_mission(self.mission), ic.state, ic.input_energy)
+        setup = prepare(self.mission)
+        ic = setup.initial
+        self.plant = Plant(setup.params, ic.state, ic.input_energy)
         self.t0, self.dt, self.k = ic.time, self.mission.control_period, 0
         self.command = (0.0, 0.0)  # held in realtime mode
         self.rejected = self.clamped = self.published = 0
@@ -52,7 +54,7 @@ class SimNode(Node):
         self.last_publish = 0.0
         self.wall0: float | None = None  # realtime: wall time of the first command
         self.create_timer(RESEND_PERIOD, self.resend)
-        if self.mode == "realtime":
+        if self.mode == REALTIME:
             self.create_timer(REALTIME_TICK, self.pace)
         self.create_timer(1.0, self.report)
         self.publish()
@@ -91,7 +93,7 @@ class SimNode(Node):
             self.last_problem = str(exc)
             self.get_logger().error(f"rejected: {exc}", throttle_duration_sec=1.0)
             return
-        if self.mode == "realtime":
+        if self.mode == REALTIME:
             if math.isfinite(torque) and math.isfinite(rate):
                 self.command = (torque, rate)
                 if self.wall0 is None:

@@ -18,8 +18,10 @@ from pathlib import Path
 
 from ..core.config import Mission, load_mission, parse_override
 from ..core.errors import SlingError
-from ..core.planner import plan
-from ..core.simulate import COLUMNS, PHASE_NAMES, Run, jsonable, simulate, simulate_continuous
+from ..core.phases import prepare
+from ..core.simulate import COLUMNS, Run, simulate, simulate_continuous
+from ..core.summary import jsonable
+from ..core.vocabulary import LOCKSTEP, PHASES, RUN_MODES, SIM_MODES, TRIP_ACTIONS
 
 
 def _mission_args(parser: argparse.ArgumentParser) -> None:
@@ -61,7 +63,7 @@ def phase_table(phases: list[dict]) -> str:
 
 def cmd_plan(args) -> int:
     ms = load(args)
-    pl = plan(ms)
+    pl = prepare(ms).plan
     out = {
         "scenario": ms.scenario,
         "unlimited_power": ms.unlimited_power,
@@ -132,19 +134,20 @@ def write_csv(run: Run, path: Path) -> None:
         w.writerow(COLUMNS)
         cols = [run.series[c] for c in COLUMNS]
         for row in zip(*cols):
-            w.writerow([*(f"{v:.12g}" for v in row[:-1]), PHASE_NAMES[int(row[-1])]])
+            w.writerow([*(f"{v:.12g}" for v in row[:-1]), PHASES[int(row[-1])]])
 
 
 def cmd_simulate(args) -> int:
     ms = load(args)
     if args.extend < 0 or not math.isfinite(args.extend):
         raise SlingError(f"--extend {args.extend}: must be a finite number of seconds >= 0")
-    bar = ProgressBar(plan(ms).mission_time + args.extend)
+    setup = prepare(ms)
+    bar = ProgressBar(setup.plan.mission_time + args.extend)
     try:
         if args.continuous:
-            run = simulate_continuous(ms, extend=args.extend)
+            run = simulate_continuous(setup, extend=args.extend)
         else:
-            run = simulate(ms, extend=args.extend, progress=bar)
+            run = simulate(setup, extend=args.extend, progress=bar)
     finally:
         bar.close()
     summary = dict(run.summary, method=run.method, steps=run.steps)
@@ -171,11 +174,18 @@ def plot_mission_for(run: Run, path, title: str) -> None:
 
 
 def cmd_run(args) -> int:
-    from .run import run_mission  # rclpy only when the ROS stack is asked for
+    from ..launcher.mission import RunOptions, run_mission  # rclpy only when ROS is asked for
     ms = load(args)
-    bar = ProgressBar(plan(ms).mission_time)
+    opts = RunOptions(
+        mode=args.mode, real_time_factor=args.real_time_factor, domain=args.domain,
+        timeout=args.timeout, startup_timeout=args.startup_timeout,
+        supervision={"tension_warn": args.tension_warn, "tension_trip": args.tension_trip,
+                     "tension_filter_time": args.tension_filter_time,
+                     "trip_action": args.trip_action},
+        record=not args.no_record, runs_dir=Path(args.runs_dir))
+    bar = ProgressBar(prepare(ms).plan.mission_time)
     try:
-        code, result = run_mission(ms, args, bar)
+        code, result = run_mission(ms, opts, bar)
     finally:
         bar.close()
     if args.json:
@@ -219,10 +229,9 @@ def cmd_report(args) -> int:
 
 def cmd_params(args) -> int:
     """The ROS params file of a mission (every node, every key resolved)."""
-    from ..ros.params import params_file
-    from .run import node_params
+    from ..launcher.processes import graph_params
     ms = load(args)
-    sys.stdout.write(params_file(node_params(ms, args.mode, 1.0, {})))
+    sys.stdout.write(graph_params(ms, args.mode).text())
     return 0
 
 
@@ -244,7 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run the ROS stack (simulator or drivers, controller, "
                                    "supervisor, recorder)")
     _mission_args(p)
-    p.add_argument("--mode", choices=("lockstep", "realtime", "drivers"), default="lockstep",
+    p.add_argument("--mode", choices=RUN_MODES, default=LOCKSTEP,
                    help="lockstep or realtime: the simulator is the plant; drivers: no "
                         "simulator, the motor drivers on --domain are")
     p.add_argument("--real-time-factor", type=float, default=1.0, metavar="X",
@@ -257,7 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tension-warn", type=float, default=None, metavar="N")
     p.add_argument("--tension-trip", type=float, default=None, metavar="N")
     p.add_argument("--tension-filter-time", type=float, default=None, metavar="SECONDS")
-    p.add_argument("--trip-action", choices=("hold", "abort"), default=None)
+    p.add_argument("--trip-action", choices=TRIP_ACTIONS, default=None)
     p.add_argument("--no-record", action="store_true",
                    help="do not record the run (default: a rosbag2 bag in the run directory)")
     p.add_argument("--runs-dir", default="runs", metavar="DIR",
@@ -273,7 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_report)
     p = sub.add_parser("params", help="print the ROS params file of a mission (for ros2 run/launch)")
     _mission_args(p)
-    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--mode", choices=SIM_MODES, default=LOCKSTEP)
     p.set_defaults(func=cmd_params)
     return parser
 

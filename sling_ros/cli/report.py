@@ -11,14 +11,13 @@ import json
 import math
 from pathlib import Path
 
-import yaml
 
-from ..core.config import mission_from_dict, read_yaml
 from ..core.errors import SlingError
-from ..core.model import SlingState
-from ..core.scenarios import COMPLETE
-from ..core.simulate import jsonable, simulate
-from ..core.supervision import MeasuredRun, PhaseTracker, mission_clock_offset
+from ..core.phases import prepare
+from ..core.simulate import simulate
+from ..core.summary import jsonable
+from ..core.supervision import MeasuredRun, MissionStart, PhaseTracker
+from ..core.vocabulary import COMPLETE
 
 
 class ReportError(SlingError):
@@ -39,65 +38,38 @@ def locate(path: Path) -> tuple[Path, Path | None]:
     raise ReportError(f"{path}: a file, not a run directory or a rosbag2 bag directory")
 
 
-def read_run(bag: Path):
-    """(mission, state samples [(t, state, torque, tension)], last supervisor summary)."""
-    from rosbags.highlevel import AnyReader
-
-    from ..recording import TYPESTORE
-    from ..ros import convert, names
-    try:
-        with AnyReader([bag], default_typestore=TYPESTORE) as reader:
-            custom = yaml.safe_load((bag / "metadata.yaml").read_text())
-            custom = (custom.get("rosbag2_bagfile_information", {}).get("custom_data") or {})
-            if "sling.mission" not in custom:
-                raise ReportError(f"{bag}: the bag holds no sling mission (custom_data "
-                                  "'sling.mission'); was it written by sling_recorder?")
-            mission = mission_from_dict(read_yaml(custom["sling.mission"]))
-            topics = ["/" + t for t in (names.STATE, names.COMMAND, names.SUMMARY)]
-            wanted = [c for c in reader.connections if c.topic in topics]
-            samples, summary, start = {}, None, None
-            for conn, _, raw in reader.messages(connections=wanted):
-                msg = reader.deserialize(raw, conn.msgtype)
-                if conn.topic == "/" + names.SUMMARY:
-                    summary = json.loads(msg.data)
-                    continue
-                ns = convert.stamp_ns(msg.header.stamp)
-                if conn.topic == "/" + names.COMMAND:
-                    start = ns if start is None else min(start, ns)
-                    continue
-                i = {n: k for k, n in enumerate(msg.name)}
-                hub, reel, swing = (i[j] for j in names.STATE_JOINTS)
-                p, v, e = msg.position, msg.velocity, msg.effort
-                samples[ns] = (ns / 1e9, SlingState(p[hub], v[hub], p[swing], v[swing], p[reel],
-                                                    v[reel]), e[hub], e[reel])
-    except ReportError:
-        raise
-    except Exception as exc:  # rosbags raises its own errors for truncated or foreign files
-        raise ReportError(f"{bag}: cannot read the bag: {exc}") from None
-    # as the supervisor does: the mission starts with the state the first command
-    # answers, and its times are mission times
-    kept = sorted(k for k in samples if start is None or k >= start)
-    if not kept:
-        raise ReportError(f"{bag}: the bag holds no {names.STATE} messages of the mission")
-    offset = 0.0 if start is None else mission_clock_offset(mission, start)
-    return mission, [(samples[k][0] - offset, *samples[k][1:]) for k in kept], summary
-
-
-def measure(mission, samples):
-    """The supervisor's view of the samples, up to the mission's end."""
-    tracker, measured = PhaseTracker(mission), MeasuredRun(mission)
-    for t, state, torque, tension in samples:
-        measured.add(t, state, torque, tension)
-        if tracker.update(t, state) == COMPLETE:
+def measure(setup, samples):
+    """The supervisor's view of the samples (in mission time), up to the mission's end."""
+    tracker, measured = PhaseTracker(setup), MeasuredRun(setup)
+    for s in samples:
+        measured.add(s.t, s.state, s.torque, s.tension)
+        if tracker.update(s.t, s.state) == COMPLETE:
             break
     return measured, measured.summary(tracker.transitions)
+
+
+def mission_samples(bag: Path):
+    """(the recorded run, its MissionSetup, its samples in mission time): as the
+    supervisor takes them, from the state the first command answers."""
+    from ..recording.reader import read_run
+    from ..ros import names
+    run = read_run(bag)
+    setup = prepare(run.mission)
+    start = MissionStart(setup)
+    for sample in run.states:
+        start.add(sample)
+    samples = start.begin(run.first_command_ns)
+    if not samples:
+        raise ReportError(f"{bag}: the bag holds no {names.STATE} messages of the mission")
+    return run, setup, samples
 
 
 def report(path: Path, out: Path | None, compare: bool) -> dict:
     from .figures import plot_mission
     bag, run_dir = locate(path)
-    mission, samples, live = read_run(bag)
-    measured, summary = measure(mission, samples)
+    run, setup, samples = mission_samples(bag)
+    mission, live = run.mission, run.summary
+    measured, summary = measure(setup, samples)
     summary["steps"] = len(measured.rows) - 1  # as the supervisor counts them
     out = out or ((run_dir or bag.parent) / "report")
     out.mkdir(parents=True, exist_ok=True)
@@ -107,7 +79,7 @@ def report(path: Path, out: Path | None, compare: bool) -> dict:
               "supervisor_events": (live or {}).get("events", []),
               "live_outcome": (live or {}).get("outcome")}
     if compare:
-        offline = simulate(mission)
+        offline = simulate(setup)
         reference = offline.series
         result["offline"] = offline.summary
         result["differences"] = differences(summary, offline.summary)

@@ -16,11 +16,10 @@ from typing import Any, Mapping
 
 import yaml
 
+from .dynamics import hub_swing_frequency
 from .errors import ConfigError
 from .schema import INF, REQUIRED, Param, fmt
-
-SCENARIOS = ("A", "B", "C", "D")
-DEPLOY_LAWS = ("measured", "scheduled")
+from .vocabulary import CONTROL_I_SCENARIOS, DEPLOY_LAWS, DEPLOY_MEASURED, SCENARIOS
 
 # The schema, in the order a mission file lists it.
 SCHEMA: tuple[Param, ...] = (
@@ -55,7 +54,7 @@ SCHEMA: tuple[Param, ...] = (
           "hub acceleration in an unlimited-power final spin; null: the Eq. 18 bound",
           default=None, low=0.0, nullable=True),
     Param("deploy_law", "", "constrained-power deployment law: Eq. 7 on the measured state, "
-          "or L(t) of Eq. 41", default="measured", kind=str, choices=DEPLOY_LAWS),
+          "or L(t) of Eq. 41", default=DEPLOY_MEASURED, kind=str, choices=DEPLOY_LAWS),
     Param("initial_length", "m", "tether length at the start (L = 0 is a singularity of the "
           "tether-angle equation); null: 1e-4 final_length", default=None, low=0.0,
           nullable=True),
@@ -91,6 +90,12 @@ class Mission:
         return math.isinf(self.power_limit)
 
     @property
+    def constant_rate_deployment(self) -> bool:
+        """Scenarios A and B deploy at a constant hub rate (Control I); C and D
+        accelerate the hub while deploying (Control II)."""
+        return self.scenario in CONTROL_I_SCENARIOS
+
+    @property
     def has_final_spin(self) -> bool:
         return self.deploy_end_rate < self.final_rate
 
@@ -104,17 +109,6 @@ class Mission:
 def final_spin_accel_bound(r: float, length: float, rate: float) -> float:
     """Eq. 18: the largest constant hub acceleration for which Eq. 16 has a solution."""
     return (r / length) * rate**2 / math.sqrt(1.0 - (r / length) ** 2)
-
-
-def hub_swing_frequency(m: float, r: float, hub_inertia: float, length: float, rate: float
-                        ) -> float:
-    """Angular frequency (rad/s) of the hub swinging against the tether.
-
-    Linearised about the radial equilibrium at hub rate w, the tension
-    m w^2 (L + r) pulls the rim: omega^2 = w^2 (r/L) (1 + m (L + r)^2 / I_hub).
-    A light hub makes it fast (period ~20 s at the paper's final state).
-    """
-    return rate * math.sqrt(r / length * (1.0 + m * (length + r) ** 2 / hub_inertia))
 
 
 def mission_from_dict(values: Mapping[str, Any]) -> Mission:
@@ -174,7 +168,7 @@ def _resolve_and_cross_check(v: dict[str, Any]) -> None:
                           f"final_rate = {fmt(wf)}: {rule[1]}")
     v["deploy_start_rate"], v["deploy_end_rate"] = ws, we
 
-    if v["beta"] > 0 and (sc in ("C", "D") or not math.isinf(v["power_limit"])):
+    if v["beta"] > 0 and (sc not in CONTROL_I_SCENARIOS or not math.isinf(v["power_limit"])):
         raise ConfigError(f"beta = {fmt(v['beta'])}: the modified angle profile (Eq. 30) applies to "
                           "unlimited-power scenarios A and B only; allowed range there [0, 1), "
                           "here 0")

@@ -16,8 +16,7 @@ from scipy.optimize import brentq
 from . import laws
 from .config import Mission, final_spin_accel_bound
 from .errors import InfeasibleError
-
-PHASES = ("initial_spin", "deployment", "final_spin")
+from .vocabulary import DEPLOYMENT, FINAL_SPIN, INITIAL_SPIN
 
 
 @dataclass(frozen=True)
@@ -155,7 +154,7 @@ def plan(ms: Mission) -> Plan:
     extras: dict = {}
     alpha = 0.0
     if ms.unlimited_power:
-        if ms.scenario in ("A", "B"):
+        if ms.constant_rate_deployment:
             t_t, t_dep = control_i_deployment_time(r, lf, w0, phi, ms.beta)
             extras["deploy_rate_m_s"] = laws.control_i_rate(r, w0, phi)
             if ms.beta > 0:
@@ -166,7 +165,7 @@ def plan(ms: Mission) -> Plan:
         fs_accel = ms.final_spin_accel
         t_fs = (wf - w1) / fs_accel
     else:
-        if ms.scenario in ("A", "B"):
+        if ms.constant_rate_deployment:
             _check_power_is_absorbed(ms)
             t_dep = laws.control_i_power_time(power, m, r, w0, lf)  # Eq. 47 at w0
         else:
@@ -175,9 +174,8 @@ def plan(ms: Mission) -> Plan:
         full = laws.system_inertia(ms.hub_inertia, m, r, lf, 0.0)
         fs_accel = power / (full * w1)  # Eq. 44 at the start of the final spin
         t_fs = 0.5 * full * (wf * wf - w1 * w1) / power  # Eq. 46 (Eq. 52 with full inertia)
-    phases = [PhasePlan("initial_spin", 0.0, t_spin),
-              PhasePlan("deployment", t_spin, t_dep)]
+    phases = [PhasePlan(INITIAL_SPIN, 0.0, t_spin), PhasePlan(DEPLOYMENT, t_spin, t_dep)]
     if ms.has_final_spin:
-        phases.append(PhasePlan("final_spin", t_spin + t_dep, t_fs))
+        phases.append(PhasePlan(FINAL_SPIN, t_spin + t_dep, t_fs))
     return Plan(tuple(phases), alpha, fs_accel, final_spin_accel_bound(r, lf, w1),
                 m * wf * wf * (lf + r), extras)

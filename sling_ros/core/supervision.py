@@ -1,57 +1,111 @@
-"""Supervision from the measured state alone, independent of the controller:
-the mission phase, filtered tension limits with a latched trip, and the
-mission's ledger and summary. The supervisor node is a thin adapter over this.
+"""Supervision from the measured state alone, independent of the controller
+process: the mission phase, filtered tension limits with a latched trip, the
+start of the mission among streamed states, and the mission's energy ledger and
+summary. The supervisor node and `sling report` are thin adapters over this.
 """
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
-from .config import Mission
-from .model import PlantParams, SlingState, kinetic_energy
-from .planner import Plan, plan
-from .scenarios import COMPLETE, LENGTH_TOL, RATE_TOL, initial_conditions
-from .simulate import nanoseconds, summarize
+from .dynamics import SlingState, kinetic_energy
+from .phases import MissionSetup, PhaseSequence
+from .summary import summarize
+from .timebase import nanoseconds
+from .vocabulary import PROTECTION_OK, PROTECTION_TRIP, PROTECTION_WARN
 
 
-def mission_clock_offset(ms: Mission, start_ns: int) -> float:
-    """Plant stamp minus mission time (s). The state the first command answers is the
-    mission's initial time: 0 s offset for the simulator, whose clock is mission time;
-    the clock's own origin for motor drivers (e.g. the epoch)."""
-    return (start_ns - nanoseconds(initial_conditions(ms).time)) / 1e9
+class Sample(NamedTuple):
+    """One measured state: its stamp (ns on the plant's clock), time (s, on the
+    plant's clock or, once the mission has started, mission time), state, the hub
+    torque held since the previous sample (N m) and the tether tension (N)."""
+
+    stamp_ns: int
+    t: float
+    state: SlingState
+    torque: float
+    tension: float
+
+
+class MissionStart:
+    """The mission starts at the state the first command answers.
+
+    Motor drivers stream states from power-on, before the start; the simulator's
+    clock is mission time, a rig's may be the epoch. Samples are kept (at most
+    `keep`; None: all) until `begin` names the first answered stamp; from then on
+    samples come out with mission times (stamp - `offset`), the first answered
+    state at the mission's initial time.
+    """
+
+    def __init__(self, setup: MissionSetup, keep: int | None = None):
+        self.setup = setup
+        self.offset: float | None = None  # plant stamp minus mission time (s)
+        self._waiting: deque[Sample] = deque(maxlen=keep)
+
+    @property
+    def started(self) -> bool:
+        return self.offset is not None
+
+    @property
+    def waiting(self) -> int:
+        """Samples kept until the start."""
+        return len(self._waiting)
+
+    def add(self, sample: Sample) -> list[Sample]:
+        """Samples ready for the mission's account (none before the start)."""
+        if self.offset is None:
+            self._waiting.append(sample)
+            return []
+        return [self._shift(sample)]
+
+    def begin(self, stamp_ns: int | None) -> list[Sample]:
+        """Start at the state stamped `stamp_ns` (None: at the first sample, on the
+        plant's own clock); return the waiting samples from there on, in order."""
+        if self.offset is not None:
+            return []
+        if stamp_ns is None:
+            self.offset = 0.0
+            kept = list(self._waiting)
+        else:
+            self.offset = (stamp_ns - nanoseconds(self.setup.initial.time)) / 1e9
+            kept = [s for s in self._waiting if s.stamp_ns >= stamp_ns]
+        self._waiting.clear()
+        return [self._shift(s) for s in sorted(kept, key=lambda s: s.stamp_ns)]
+
+    def _shift(self, s: Sample) -> Sample:
+        return s._replace(t=s.stamp_ns / 1e9 - self.offset)
 
 
 class PhaseTracker:
-    """Infers the mission phase from measured hub rate and tether length, with the
-    end conditions the schedule uses (so both agree on the same samples)."""
+    """The mission phase from measured states: the mission's own phase sequence
+    (`phases.PhaseSequence`), with the end conditions the schedule uses, so both
+    agree on the same samples."""
 
-    def __init__(self, ms: Mission):
-        self.mission = ms
-        self.phase = "initial_spin"
-        self.transitions: list[tuple[str, float]] = []
+    def __init__(self, setup: MissionSetup):
+        self.sequence = PhaseSequence(setup)
+
+    @property
+    def phase(self) -> str:
+        return self.sequence.name
+
+    @property
+    def transitions(self) -> list[tuple[str, float]]:
+        return self.sequence.transitions
 
     def update(self, t: float, s: SlingState) -> str:
-        ms = self.mission
-        if not self.transitions:
-            self.transitions.append((self.phase, t))
-        while True:
-            nxt = self._next(s, ms)
-            if nxt is None:
-                return self.phase
-            self.phase = nxt
-            self.transitions.append((nxt, t))
+        """The phase at mission time `t` (s) in measured state `s`."""
+        return self.sequence.update(t, s)[0].name
 
-    def _next(self, s: SlingState, ms: Mission) -> str | None:
-        deployed = s.length >= ms.final_length * (1.0 - LENGTH_TOL)
-        if self.phase == "initial_spin" and s.theta_dot >= ms.deploy_start_rate * (1 - RATE_TOL):
-            return "deployment"
-        if self.phase == "deployment" and deployed:
-            return "final_spin" if ms.has_final_spin else COMPLETE
-        if self.phase == "final_spin" and s.theta_dot >= ms.final_rate * (1 - RATE_TOL):
-            return COMPLETE
-        return None
+    def hold(self, t: float) -> None:
+        """The mission is held: a timed phase's clock stops, as the controller's does."""
+        self.sequence.hold(t)
+
+    def resume(self, t: float) -> None:
+        self.sequence.resume(t)
 
 
 @dataclass
@@ -79,7 +133,7 @@ class TensionMonitor:
         self.peak_filtered = -math.inf
 
     def update(self, t: float, tension: float) -> str:
-        """Feed one sample; return 'ok', 'warn' or 'trip'."""
+        """Feed one sample (t s, tension N); return the protection level."""
         if not math.isfinite(tension):
             return self.level
         if self.filtered is None or self.limits.filter_time == 0.0:
@@ -97,10 +151,10 @@ class TensionMonitor:
     @property
     def level(self) -> str:
         if self.tripped_at is not None:
-            return "trip"
+            return PROTECTION_TRIP
         if self.filtered is not None and self.filtered >= self.limits.warn:
-            return "warn"
-        return "ok"
+            return PROTECTION_WARN
+        return PROTECTION_OK
 
     def reset(self) -> None:
         self.tripped_at = None
@@ -116,16 +170,12 @@ class MeasuredRun:
     as input (the rigid spin-up before the run, as the offline run books it).
     """
 
-    mission: Mission
-    params: PlantParams = field(init=False)
+    setup: MissionSetup
     rows: list = field(default_factory=list)
-
-    def __post_init__(self):
-        self.params = PlantParams.from_mission(self.mission)
 
     def add(self, t: float, s: SlingState, torque: float, tension: float) -> None:
         """One sample; `torque` is the one held since the previous sample."""
-        ke = kinetic_energy(self.params, s)
+        ke = kinetic_energy(self.setup.params, s)
         if self.rows:
             prev_state, prev_input = self.rows[-1][1], self.rows[-1][5]
             e_in = prev_input + torque * (s.theta - prev_state.theta)
@@ -146,5 +196,6 @@ class MeasuredRun:
                 "kinetic_energy": ke, "input_energy": e_in,
                 "braking_energy": e_in - ke}
 
-    def summary(self, transitions: list[tuple[str, float]], pl: Plan | None = None) -> dict:
-        return summarize(self.mission, pl or plan(self.mission), self.series(), transitions)
+    def summary(self, transitions: list[tuple[str, float]]) -> dict:
+        """`summary.summarize` of the measured series."""
+        return summarize(self.setup, self.series(), transitions)

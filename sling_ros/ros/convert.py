@@ -1,4 +1,7 @@
-"""Message <-> core conversions: the only place that knows the JointState layout."""
+"""Message <-> core conversions: the only place that knows the JointState layout.
+
+The decoders read any message with the contract's fields (rclpy's messages, or
+the ones rosbags deserializes from a bag)."""
 from __future__ import annotations
 
 import math
@@ -7,8 +10,10 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 
-from ..core.model import Measurement, SlingState
-from ..core.simulate import nanoseconds
+from ..core.dynamics import SlingState
+from ..core.plant import Measurement
+from ..core.supervision import Sample
+from ..core.timebase import nanoseconds
 from . import names
 
 
@@ -25,11 +30,6 @@ def stamp_ns(msg_stamp: Time) -> int:
     return msg_stamp.sec * 1_000_000_000 + msg_stamp.nanosec
 
 
-def seconds(msg_stamp: Time) -> float:
-    """Stamp -> sim seconds, exactly as `core.simulate.sample_time` rounds them."""
-    return stamp_ns(msg_stamp) / 1e9
-
-
 def state_message(t: float, m: Measurement) -> JointState:
     s = m.state
     msg = JointState()
@@ -41,15 +41,17 @@ def state_message(t: float, m: Measurement) -> JointState:
     return msg
 
 
-def _index(msg: JointState, joints: tuple[str, ...], what: str) -> list[int]:
+def _index(msg, joints: tuple[str, ...], what: str) -> list[int]:
     try:
         return [list(msg.name).index(j) for j in joints]
     except ValueError:
         raise MessageError(f"{what} names {list(msg.name)}: must include {list(joints)}") from None
 
 
-def state_from_message(msg: JointState) -> tuple[float, SlingState, float, float]:
-    """(t, state, hub torque, tether tension); raises MessageError on a bad message."""
+def state_from_message(msg) -> Sample:
+    """The sample a state message carries, its time on the plant's clock (stamp / 1e9,
+    exactly as `core.timebase.sample_time` rounds it); raises MessageError on a bad
+    message."""
     i_hub, i_reel, i_swing = _index(msg, names.STATE_JOINTS, "state")
     try:
         pos, vel, eff = msg.position, msg.velocity, msg.effort
@@ -63,7 +65,8 @@ def state_from_message(msg: JointState) -> tuple[float, SlingState, float, float
         raise MessageError(f"state has non-finite {', '.join(bad)}")
     if not state.length > 0.0:
         raise MessageError(f"state has tether length {state.length!r} m: must be > 0")
-    return seconds(msg.header.stamp), state, torque, tension
+    ns = stamp_ns(msg.header.stamp)
+    return Sample(ns, ns / 1e9, state, torque, tension)
 
 
 def command_message(stamp_of_state: Time, torque: float, winch_rate: float) -> JointState:
@@ -76,7 +79,7 @@ def command_message(stamp_of_state: Time, torque: float, winch_rate: float) -> J
     return msg
 
 
-def command_from_message(msg: JointState) -> tuple[int, float, float]:
+def command_from_message(msg) -> tuple[int, float, float]:
     """(stamp ns, hub torque, winch rate); finiteness is the plant's to judge."""
     i_hub, i_reel = _index(msg, names.COMMAND_JOINTS, "command")
     try:

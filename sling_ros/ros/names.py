@@ -29,6 +29,10 @@ TOPIC_TYPES = {  # the contract's topics and their message types
 TOPICS = tuple(TOPIC_TYPES)
 
 
+# Diagnostics keys that other nodes read (the values are strings, as DiagnosticStatus has them).
+SIM_TIME_KEY = "sim_time_s"  # mission time of the last state taken, in the supervisor's status
+
+
 def recorded_count_key(topic: str) -> str:
     """The recorder's diagnostics key for its message count of `topic` (in the root
     namespace)."""
@@ -40,6 +44,7 @@ def matched_publishers_key(topic: str) -> str:
     has matched (found in the graph is not yet matched)."""
     return f"publishers /{topic.lstrip('/')}"
 
+
 SERVICES = (START, HOLD, RESUME, ABORT, RESET)
 
 HUB = "hub"  # revolute: position theta, velocity theta_dot, effort hub torque
@@ -47,5 +52,3 @@ REEL = "tether_reel"  # prismatic: position L, velocity L_dot, effort tether ten
 SWING = "tether_swing"  # revolute, unactuated: position phi, velocity phi_dot
 STATE_JOINTS = (HUB, REEL, SWING)
 COMMAND_JOINTS = (HUB, REEL)  # hub effort = torque; tether_reel velocity = winch rate
-
-MODE_RUN, MODE_HOLD, MODE_ABORT = "run", "hold", "abort"

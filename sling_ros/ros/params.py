@@ -4,6 +4,7 @@ start-up with the key, the value and the allowed range."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 from typing import Any, Iterable
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
@@ -63,9 +64,24 @@ def mission_parameters(ms: Mission) -> dict[str, Any]:
     return {k: (float(v) if isinstance(v, (int, float)) else v) for k, v in ms.to_dict().items()}
 
 
-def params_file(node_params: dict[str, dict[str, Any]]) -> str:
-    """A ROS 2 params file ({node: {ros__parameters: {...}}}) as YAML text."""
+@dataclass
+class GraphParams:
+    """The parameters of a graph: the mission, shared by every node (one `/**` block),
+    and each node's own (a block under its name)."""
+
+    mission: dict[str, Any]
+    nodes: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def text(self) -> str:
+        """A ROS 2 params file, as `--params-file` and launch files read it."""
+        return params_file({"/**": self.mission, **self.nodes})
+
+
+def params_file(blocks: dict[str, dict[str, Any]]) -> str:
+    """A ROS 2 params file ({node or /**: {ros__parameters: {...}}}) as YAML text."""
     def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
         if isinstance(v, float):
             if math.isinf(v):
                 return ".inf" if v > 0 else "-.inf"
@@ -74,7 +90,9 @@ def params_file(node_params: dict[str, dict[str, Any]]) -> str:
             return f'"{v}"'
         return str(v)
     lines = []
-    for node, params in node_params.items():
+    for node, params in blocks.items():
+        if not params:
+            continue
         lines += [f"{node}:", "  ros__parameters:"]
         lines += [f"    {k}: {value(v)}" for k, v in params.items()]
     return "\n".join(lines) + "\n"

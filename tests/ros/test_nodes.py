@@ -14,14 +14,13 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from sling_ros.cli.run import node_params, ros_domain
+from sling_ros.launcher.processes import graph_params as launcher_params, ros_domain
 from sling_ros.core.config import SCHEMA
 from sling_ros.core.errors import ConfigError
 from sling_ros.nodes import NODES
 from sling_ros.ros import convert, names, qos
-from sling_ros.ros.params import params_file
-from sling_ros.recorder_node import RecorderNode
-from sling_ros.supervisor_node import SupervisorNode
+from sling_recorder_node.node import RecorderNode
+from sling_supervisor_node.node import SupervisorNode
 from sling_control_node.node import ControlNode
 from sling_sim_node.node import SimNode
 from tests.conftest import ROOT, mission
@@ -38,9 +37,9 @@ def ros(tmp_path):
         os.environ["ROS_DOMAIN_ID"] = str(domain)
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
-        def start(params: dict):
+        def start(params):
             path = tmp_path / "params.yaml"
-            path.write_text(params_file(params))
+            path.write_text(params.text())
             rclpy.init(args=["--ros-args", "--params-file", str(path)])
         yield start
         rclpy.try_shutdown()
@@ -48,7 +47,7 @@ def ros(tmp_path):
 
 def graph_params(bag=None, **changes):
     """Every node's parameters for the lab mission (the recorder writes to `bag`)."""
-    return node_params(mission("lab_tabletop", **changes), "lockstep", 1.0, {}, bag)
+    return launcher_params(mission("lab_tabletop", **changes), "lockstep", bag=bag)
 
 
 def documented_table(section: str) -> list[list[str]]:
@@ -94,8 +93,7 @@ def test_msg_docs_names_exactly_what_the_nodes_declare(ros, tmp_path):
 ])
 def test_a_bad_parameter_stops_every_node_at_start_up(ros, changes, words):
     params = graph_params()
-    for node in params.values():
-        node.update(changes)
+    params.mission.update(changes)
     ros(params)
     for cls in NODE_CLASSES.values():
         with pytest.raises(ConfigError) as err:
@@ -106,8 +104,8 @@ def test_a_bad_parameter_stops_every_node_at_start_up(ros, changes, words):
 
 def test_a_bad_node_parameter_names_itself(ros):
     params = graph_params()
-    params["sling_sim"]["mode"] = "warp"
-    params["sling_supervisor"]["tension_trip"] = -3.0
+    params.nodes["sling_sim"]["mode"] = "warp"
+    params.nodes["sling_supervisor"]["tension_trip"] = -3.0
     ros(params)
     with pytest.raises(ConfigError, match="mode"):
         SimNode()
@@ -151,9 +149,9 @@ def test_simulator_rejects_nan_and_steps_on_the_answering_command(ros):
         probe.pub.publish(convert.command_message(first.header.stamp, 1e3, 0.0))  # clamped
         spin_until(ex, lambda: sim.k == 1)
         assert sim.clamped == 1 and sim.plant.measure().torque == 0.1  # torque_limit
-        spin_until(ex, lambda: convert.seconds(probe.states[-1].header.stamp) == 0.01)
-        t, state, torque, tension = convert.state_from_message(probe.states[-1])
-        assert torque == 0.1 and state.theta_dot > 0.0
+        spin_until(ex, lambda: convert.state_from_message(probe.states[-1]).t == 0.01)
+        sample = convert.state_from_message(probe.states[-1])
+        assert sample.torque == 0.1 and sample.state.theta_dot > 0.0
     finally:
         sim.destroy_node()
         probe.destroy_node()
@@ -228,8 +226,8 @@ def test_hold_resume_abort_through_the_services(ros):
 def test_supervisor_flags_phase_disagreement_and_stale_state(ros):
     from diagnostic_msgs.msg import DiagnosticStatus
     from std_msgs.msg import String
-    params = node_params(mission("paper_fig6"), "lockstep", 1.0, {})  # a long deployment
-    params["sling_supervisor"]["stale_timeout"] = 0.5
+    params = launcher_params(mission("paper_fig6"), "lockstep")  # a long deployment
+    params.nodes["sling_supervisor"]["stale_timeout"] = 0.5
     ros(params)
     sim, ctrl, sup, op = SimNode(), ControlNode(), SupervisorNode(), Operator()
     ex = SingleThreadedExecutor()
@@ -255,7 +253,7 @@ def test_supervisor_flags_phase_disagreement_and_stale_state(ros):
 def read_bag(path):
     from rosbags.highlevel import AnyReader
 
-    from sling_ros.recording import TYPESTORE
+    from sling_ros.recording.bag import TYPESTORE
     with AnyReader([Path(path)], default_typestore=TYPESTORE) as reader:
         return [(c.topic, t, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages()]
 
@@ -289,7 +287,7 @@ def test_recorder_has_every_message_of_a_lockstep_mission(ros, tmp_path):
     commands = [m for topic, _, m in messages if topic == "/sling/joint_commands"]
     assert len(states) == sim.published - unheard and len(commands) == ctrl.sent
     dt = sim.dt
-    stamps = sorted({convert.seconds(m.header.stamp) for m in states})
+    stamps = sorted({convert.stamp_ns(m.header.stamp) / 1e9 for m in states})
     assert stamps == [pytest.approx(sim.t0 + i * dt, abs=1e-9) for i in range(len(stamps))]
     assert len(stamps) == sim.k + 1  # every step, no gaps
     assert list(states[-1].name) == list(names.STATE_JOINTS)
@@ -299,7 +297,8 @@ def test_recorder_has_every_message_of_a_lockstep_mission(ros, tmp_path):
     meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())
     info = meta["rosbag2_bagfile_information"]
     assert info["version"] == 9 and info["storage_identifier"] == "mcap"
-    assert "sling.mission" in info["custom_data"]
+    from sling_ros.recording.bag import MISSION_KEY
+    assert MISSION_KEY in info["custom_data"]
     qos_of = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
               for t in info["topics_with_message_count"]}
     hashes = {t["topic_metadata"]["name"]: t["topic_metadata"]["type_description_hash"]
@@ -320,11 +319,12 @@ class StreamingDrivers(Node):
     ORIGIN = 1.7e9  # s
 
     def __init__(self, ms):
-        from sling_ros.core.model import Plant, PlantParams
-        from sling_ros.core.scenarios import initial_conditions
+        from sling_ros.core.phases import prepare
+        from sling_ros.core.plant import Plant
         super().__init__("rig_drivers")
-        ic = initial_conditions(ms)
-        self.plant = Plant(PlantParams.from_mission(ms), ic.state, ic.input_energy)
+        setup = prepare(ms)
+        ic = setup.initial
+        self.plant = Plant(setup.params, ic.state, ic.input_energy)
         self.dt, self.k, self.command = ms.control_period, 0, (0.0, 0.0)
         self.stamps: list[float] = []
         self.commands: list[float] = []  # the stamps they answer
@@ -349,11 +349,12 @@ class StreamingDrivers(Node):
 def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_path):
     """Drivers publish states before the start; the supervisor's account and the
     report begin with the state the controller's first command answers."""
-    from sling_ros.cli.report import read_run
-    from sling_ros.core.scenarios import initial_conditions
+    from sling_ros.cli.report import mission_samples
+    from sling_ros.core.phases import prepare
+    from sling_ros.nodes import SIM
     ms = mission("lab_tabletop")
-    params = node_params(ms, "drivers", 1.0, {}, tmp_path / "bag")
-    del params["sling_sim"]
+    params = launcher_params(ms, "drivers", bag=tmp_path / "bag",
+                             specs=[s for s in NODES if s is not SIM])
     ros(params)
     drivers, ctrl, sup, rec, op = (StreamingDrivers(ms), ControlNode(), SupervisorNode(),
                                    RecorderNode(), Operator())
@@ -362,7 +363,7 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
         ex.add_node(n)
     try:
         spin_until(ex, lambda: op.triggers[names.START].service_is_ready()
-                   and len(sup.before_start) > 30)  # states have streamed for a while
+                   and sup.start.waiting > 30)  # states have streamed for a while
         assert not sup.measured.rows
         assert op.call(ex, names.START).success
         spin_until(ex, lambda: len(drivers.commands) > 50 and len(sup.measured.rows) > 50)
@@ -373,13 +374,13 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
     assert start > drivers.stamps[0] + 20 * drivers.dt  # the drivers ran before the start
     assert ctrl.controller.transitions[0][1] == pytest.approx(start, abs=1e-6)  # stamps
     # the supervisor's and the report's account: mission time from the answered state
-    t0 = initial_conditions(ms).time
+    t0 = prepare(ms).initial.time
     assert sup.measured.rows[0][0] == pytest.approx(t0, abs=1e-6)
     assert sup.tracker.transitions[0][1] == pytest.approx(t0, abs=1e-6)
     assert [row[0] for row in sup.measured.rows[:3]] == pytest.approx(
         [t0, t0 + drivers.dt, t0 + 2 * drivers.dt], abs=1e-6)
-    _, samples, _ = read_run(tmp_path / "bag")
-    assert [s[0] for s in samples[:len(sup.measured.rows)]] == pytest.approx(
+    _, _, samples = mission_samples(tmp_path / "bag")
+    assert [s.t for s in samples[:len(sup.measured.rows)]] == pytest.approx(
         [row[0] for row in sup.measured.rows], abs=1e-9)
 
 

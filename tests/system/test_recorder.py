@@ -14,8 +14,9 @@ import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from sling_ros.cli.run import ros_domain
-from sling_ros.core.model import Measurement, SlingState
+from sling_ros.launcher.processes import ros_domain
+from sling_ros.core.dynamics import SlingState
+from sling_ros.core.plant import Measurement
 from sling_ros.nodes import RECORDER
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.params import mission_parameters, params_file

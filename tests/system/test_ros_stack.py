@@ -13,11 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from sling_ros.cli.run import (DOMAINS, RunError, executable, node_environment, node_params,
-                               ros_domain)
+from sling_ros.launcher.processes import (DOMAINS, RunError, executable, graph_params,
+                                         node_environment, ros_domain)
 from sling_ros.core.config import load_mission
 from sling_ros.nodes import CONTROLLER, RECORDER, SIM, SUPERVISOR
-from sling_ros.ros.params import params_file
 from tests.conftest import CONFIG, closed_loop, mission
 from tests.ros.test_nodes import read_bag
 from tests.rosbag2_format import check_bag
@@ -135,8 +134,7 @@ def test_motor_drivers_replace_the_simulator(tmp_path):
     controller, supervisor and recorder run against it unchanged and leave it running."""
     domain = explicit_domain()
     params = tmp_path / "drivers.params.yaml"
-    params.write_text(params_file(node_params(mission("lab_tabletop"), "realtime", 5.0, {},
-                                              specs=(SIM,))))
+    params.write_text(graph_params(mission("lab_tabletop"), "realtime", 5.0, specs=(SIM,)).text())
     drivers = subprocess.Popen([executable(SIM.executable), "--ros-args", "--params-file",
                                 str(params)], env=node_environment(domain),
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -214,7 +212,7 @@ def test_drivers_publishing_best_effort_are_named(monkeypatch):
 def test_a_node_that_ignores_sigint_is_killed_after_printing_its_stacks(tmp_path, monkeypatch):
     """stop_nodes on a process that, like a hung node, ignores SIGINT: it gets the
     nodes' stack-dump signal (registered as run_node registers it), then SIGKILL."""
-    from sling_ros.cli import run
+    from sling_ros.launcher import processes as run
     monkeypatch.setattr(run, "STOP_GRACE", 0.5)
     log = tmp_path / "hung.log"
     script = ("import faulthandler, signal, sys, time\n"

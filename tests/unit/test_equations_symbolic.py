@@ -15,7 +15,7 @@ sign conventions"):
 * the Control II length law, by solving Eq. 9 with sympy's dsolve.
 
 Why: the paper's printed equations carry typesetting errors (ERRATA.md lists
-Eqs. 34, 36a, 36b among them), and the plant in sling_ros/core/model.py claims to
+Eqs. 34, 36a, 36b among them), and the dynamics kernel in sling_ros/core/dynamics.py claims to
 implement the corrected forms. Re-deriving them independently and comparing at
 random states of widely varied magnitude checks both the errata (the corrected
 Eqs. 34, 36a, 36b, 3, 48 must be identities of the derivation, and the printed
@@ -42,8 +42,8 @@ import pytest
 import sympy as sp
 
 from sling_ros.core import laws
-from sling_ros.core.model import (PlantParams, SlingState, accelerations, hub_torque_for,
-                                  kinetic_energy, tension)
+from sling_ros.core.dynamics import (PlantParams, SlingState, accelerations, hub_torque_for,
+                                     kinetic_energy, tension)
 
 SEED = 20240611
 N_SAMPLES = 50

@@ -8,9 +8,9 @@ from scipy.integrate import solve_ivp
 from sling_ros.core import laws
 from sling_ros.core.config import final_spin_accel_bound
 from sling_ros.core.errors import InfeasibleError
-from sling_ros.core.model import PlantParams, SlingState, accelerations, hub_torque_for
+from sling_ros.core.dynamics import PlantParams, SlingState, accelerations, hub_torque_for
 from sling_ros.core.planner import constrained_control_ii, plan
-from sling_ros.core.scenarios import initial_conditions
+from sling_ros.core.phases import prepare
 from sling_ros.core.simulate import simulate
 from tests.conftest import mission
 
@@ -121,6 +121,6 @@ def test_constrained_control_ii_solves_eq_43():
 
 def test_initial_angle_is_the_deployment_nominal():
     ms = mission("paper_fig5")
-    ic = initial_conditions(ms)
+    ic = prepare(ms).initial
     assert ic.state.phi == pytest.approx(laws.control_i_power_angle(5000.0, M, R, 0.05, 1.0))
     assert ic.time == pytest.approx(ic.input_energy / 5000.0)  # rigid spin-up at constant P

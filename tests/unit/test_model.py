@@ -6,7 +6,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from sling_ros.core.errors import CommandError
-from sling_ros.core.model import (Plant, PlantParams, SlingState, accelerations, hub_torque_for)
+from sling_ros.core.dynamics import PlantParams, SlingState, accelerations, hub_torque_for
+from sling_ros.core.plant import Plant
 from sling_ros.core.simulate import simulate
 from tests.conftest import mission
 

@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 
 from sling_ros.core.errors import InfeasibleError
-from sling_ros.core.model import Plant, PlantParams, SlingState
+from sling_ros.core.controller import MissionController
+from sling_ros.core.dynamics import PlantParams, SlingState
+from sling_ros.core.phases import prepare
+from sling_ros.core.plant import Plant
 from sling_ros.core.planner import control_ii_deployment_time, plan
-from sling_ros.core.scenarios import MissionController, initial_conditions
 from sling_ros.core.simulate import simulate, simulate_continuous
 from tests.conftest import closed_loop, mission
 
@@ -80,9 +82,9 @@ def test_a_power_limited_spin_lands_on_its_target_rate():
     controller commands the torque that lands on it instead."""
     ms = mission("paper_fig6")
     ctrl = MissionController(ms)
-    ic = initial_conditions(ms)
+    ic = prepare(ms).initial
     ctrl.command(ic.time, ic.state)  # enter the schedule
-    ctrl._advance(ic.time, ic.state._replace(length=20000.0))  # to the final spin
+    ctrl.sequence._advance(ic.time, ic.state._replace(length=20000.0))  # to the final spin
     s = SlingState(0.0, 0.05 - 1e-6, 0.0, 0.0, 20000.0, 0.0)
     cmd = ctrl.command(ic.time, s)
     assert cmd.phase == "final_spin" and 0.0 < cmd.torque < 5000.0 / s.theta_dot

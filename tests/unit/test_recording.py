@@ -9,7 +9,7 @@ import pytest
 import yaml
 from rosbags.highlevel import AnyReader
 
-from sling_ros.recording import TYPESTORE, RecordingError, SegmentedBag
+from sling_ros.recording.bag import TYPESTORE, RecordingError, SegmentedBag
 from tests.rosbag2_format import FormatError, check_bag, check_metadata
 
 JointState = TYPESTORE.types["sensor_msgs/msg/JointState"]

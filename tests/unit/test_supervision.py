@@ -4,11 +4,14 @@ import math
 
 import pytest
 
-from sling_ros.core.model import Plant, PlantParams, SlingState
-from sling_ros.core.scenarios import ABORTED, COMPLETE, MissionController, initial_conditions
-from sling_ros.core.simulate import nanoseconds, sample_time
-from sling_ros.core.supervision import (MeasuredRun, PhaseTracker, TensionLimits, TensionMonitor,
-                                       mission_clock_offset)
+from sling_ros.core.controller import MissionController
+from sling_ros.core.dynamics import SlingState
+from sling_ros.core.phases import prepare
+from sling_ros.core.plant import Plant
+from sling_ros.core.supervision import (MeasuredRun, MissionStart, PhaseTracker, Sample,
+                                        TensionLimits, TensionMonitor)
+from sling_ros.core.timebase import nanoseconds, sample_time
+from sling_ros.core.vocabulary import ABORTED, COMPLETE
 from tests.conftest import closed_loop, mission
 
 
@@ -16,7 +19,8 @@ def replay(name, **changes):
     """Feed an offline run's samples to the supervision objects, as the node will."""
     run = closed_loop(name, **changes)
     s = run.series
-    tracker, measured = PhaseTracker(run.mission), MeasuredRun(run.mission)
+    setup = prepare(run.mission)
+    tracker, measured = PhaseTracker(setup), MeasuredRun(setup)
     for k in range(len(s["t"])):
         st = SlingState(*(s[c][k] for c in ("theta", "theta_dot", "phi", "phi_dot", "length",
                                             "length_rate")))
@@ -65,8 +69,9 @@ def test_tension_monitor_filters_and_latches():
 
 def test_hold_resume_continues_the_schedule_and_abort_stops():
     ms = mission("paper_fig4")
-    ic = initial_conditions(ms)
-    plant, ctrl = Plant(PlantParams.from_mission(ms), ic.state, ic.input_energy), MissionController(ms)
+    setup = prepare(ms)
+    ic = setup.initial
+    plant, ctrl = Plant(setup.params, ic.state, ic.input_energy), MissionController(setup)
     dt, k = ms.control_period, 0
     length_before = None
     while True:
@@ -91,9 +96,25 @@ def test_hold_resume_continues_the_schedule_and_abort_stops():
     assert ctrl.aborted and cmd.phase == ABORTED and (cmd.torque, cmd.winch_rate) == (0.0, 0.0)
 
 
-def test_mission_clock_offset_is_zero_on_the_simulators_clock_and_the_origin_on_a_drivers():
+def test_the_mission_starts_at_the_first_answered_state_on_any_clock():
+    """MissionStart: the simulator's clock is mission time (offset exactly 0, times
+    unchanged); a driver's clock has its own origin (1.7e9 s here), and the states
+    streamed before the first command are not the mission's."""
     for name in ("paper_fig5", "lab_tabletop"):  # a spin-up before the first sample, and none
-        ms = mission(name)
-        t0 = initial_conditions(ms).time
-        assert mission_clock_offset(ms, nanoseconds(t0)) == 0.0  # exactly: times unchanged
-        assert mission_clock_offset(ms, nanoseconds(t0) + 1_700_000_000 * 10**9) == 1.7e9
+        setup = prepare(mission(name))
+        t0, dt = setup.initial.time, setup.mission.control_period
+        state = setup.initial.state
+        for origin in (0, 1_700_000_000 * 10**9):
+            start = MissionStart(setup, keep=3)
+            stamps = [origin + nanoseconds(t0 + k * dt) for k in range(-3, 4)]  # t0 at [3]
+            for i in (0, 1, 2, 4, 3):  # streamed, one out of order; the last three kept
+                assert start.add(Sample(stamps[i], stamps[i] / 1e9, state, 0.0, 1.0)) == []
+            ready = start.begin(stamps[3])  # the first command answers the state at t0
+            assert start.offset == origin / 1e9
+            assert [s.stamp_ns for s in ready] == stamps[3:5]  # from the start on, in order
+            if origin == 0:
+                assert [s.t for s in ready] == [ns / 1e9 for ns in stamps[3:5]]  # unchanged
+            assert [s.t for s in ready] == pytest.approx([t0, t0 + dt], abs=1e-6)
+            later = start.add(Sample(stamps[5], stamps[5] / 1e9, state, 0.0, 1.0))
+            assert [s.t for s in later] == [pytest.approx(t0 + 2 * dt, abs=1e-6)]
+            assert start.begin(stamps[6]) == []  # only the first command starts it

@@ -11,7 +11,6 @@ import json
 import math
 import sys
 import time
-from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
@@ -20,15 +19,17 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from .core.planner import plan
-from .core.scenarios import ABORTED, COMPLETE
-from .core.simulate import jsonable
-from .core.supervision import (MeasuredRun, PhaseTracker, TensionLimits, TensionMonitor,
-                               mission_clock_offset)
-from .nodes import SUPERVISOR
-from .ros import convert, names, qos
-from .ros.params import declare_checked, declare_mission
-from .ros.runner import run_node
+from sling_ros.core.phases import prepare
+from sling_ros.core.summary import jsonable
+from sling_ros.core.supervision import (MeasuredRun, MissionStart, PhaseTracker, TensionLimits,
+                                        TensionMonitor)
+from sling_ros.core.vocabulary import (ABORTED, COMPLETE, MODE_ABORT, MODE_HOLD, MODE_RUN,
+                                       OUTCOME_ABORTED, OUTCOME_COMPLETE, OUTCOME_TRIPPED,
+                                       PROTECTION_TRIP, PROTECTION_WARN, WAITING)
+from sling_ros.nodes import SUPERVISOR
+from sling_ros.ros import convert, names, qos
+from sling_ros.ros.params import declare_checked, declare_mission
+from sling_ros.ros.runner import run_node
 
 SPEC = SUPERVISOR
 DIAGNOSTICS_PERIOD = 0.5  # s wall
@@ -40,26 +41,22 @@ class SupervisorNode(Node):
         super().__init__(SPEC.name)
         self.mission = declare_mission(self)
         self.opts = declare_checked(self, SPEC.params)
-        self.plan = plan(self.mission)
-        self.tracker = PhaseTracker(self.mission)
+        self.setup = prepare(self.mission)
+        self.tracker = PhaseTracker(self.setup)
         self.monitor = TensionMonitor(TensionLimits(self.opts["tension_warn"],
                                                     self.opts["tension_trip"],
                                                     self.opts["tension_filter_time"]))
-        self.measured = MeasuredRun(self.mission)
-        self.controller_phase = "waiting"
+        self.measured = MeasuredRun(self.setup)
+        self.controller_phase = WAITING
         self.disagree_since: float | None = None
         self.events: list[dict] = []
-        self.mode = names.MODE_RUN
+        self.mode = MODE_RUN
         self.summary_sent = False
         self.hold_confirmed = False
         self.last_state_wall: float | None = None
         self.sim_time = -math.inf
         self.bad_states = 0
-        # The mission starts with the state the first command answers: motor drivers
-        # stream states before the start, so those are held until a command shows it.
-        # From then on times are mission times (stamp - clock_offset).
-        self.clock_offset: float | None = None
-        self.before_start: deque = deque(maxlen=STATES_BEFORE_START)
+        self.start = MissionStart(self.setup, keep=STATES_BEFORE_START)
         self.mode_pub = self.create_publisher(String, names.SUPERVISOR_MODE, qos.LATCHED)
         self.summary_pub = self.create_publisher(String, names.SUMMARY, qos.LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
@@ -72,13 +69,17 @@ class SupervisorNode(Node):
         # Wall clock: STALE must be noticed precisely when sim time has stopped.
         self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.set_mode(names.MODE_RUN, "start-up")
+        self.set_mode(MODE_RUN, "start-up")
 
     # ------------------------------------------------------------ mode
     def set_mode(self, mode: str, why: str) -> None:
-        if self.mode == names.MODE_ABORT and mode != names.MODE_ABORT:
+        if self.mode == MODE_ABORT and mode != MODE_ABORT:
             return  # an abort is final
         self.mode = mode
+        if mode == MODE_RUN:  # the tracker's schedule clock stops and goes on as the controller's
+            self.tracker.resume(self.sim_time)
+        else:
+            self.tracker.hold(self.sim_time)
         self.mode_pub.publish(String(data=mode))
         self.event(f"mode {mode}: {why}")
 
@@ -87,22 +88,22 @@ class SupervisorNode(Node):
         self.get_logger().info(text)
 
     def on_hold(self, request, response):
-        self.set_mode(names.MODE_HOLD, "operator hold")
-        response.success, response.message = self.mode == names.MODE_HOLD, self.mode
+        self.set_mode(MODE_HOLD, "operator hold")
+        response.success, response.message = self.mode == MODE_HOLD, self.mode
         return response
 
     def on_resume(self, request, response):
-        if self.monitor.level == "trip":
+        if self.monitor.level == PROTECTION_TRIP:
             response.success, response.message = False, "tension trip latched: reset first"
-        elif self.mode == names.MODE_ABORT:
+        elif self.mode == MODE_ABORT:
             response.success, response.message = False, "aborted: a mission cannot resume"
         else:
-            self.set_mode(names.MODE_RUN, "operator resume")
+            self.set_mode(MODE_RUN, "operator resume")
             response.success, response.message = True, self.mode
         return response
 
     def on_abort(self, request, response):
-        self.set_mode(names.MODE_ABORT, "operator abort")
+        self.set_mode(MODE_ABORT, "operator abort")
         response.success, response.message = True, self.mode
         return response
 
@@ -118,14 +119,9 @@ class SupervisorNode(Node):
         self.controller_phase = msg.data
 
     def on_command(self, msg: JointState) -> None:
-        if self.clock_offset is not None:
-            return
-        start = convert.seconds(msg.header.stamp)
-        self.clock_offset = mission_clock_offset(self.mission, convert.stamp_ns(msg.header.stamp))
-        for t, *rest in sorted(self.before_start, key=lambda sample: sample[0]):
-            if t >= start:
-                self.take(t - self.clock_offset, *rest)
-        self.before_start.clear()
+        if not self.start.started:  # the first command: the mission starts at its state
+            for sample in self.start.begin(convert.stamp_ns(msg.header.stamp)):
+                self.take(sample)
 
     def on_state(self, msg: JointState) -> None:
         try:
@@ -135,15 +131,13 @@ class SupervisorNode(Node):
             self.get_logger().error(f"state ignored: {exc}", throttle_duration_sec=1.0)
             return
         self.last_state_wall = time.monotonic()
-        if self.clock_offset is None:
-            self.before_start.append(sample)
-        else:
-            t, *rest = sample
-            self.take(t - self.clock_offset, *rest)
+        for ready in self.start.add(sample):
+            self.take(ready)
 
-    def take(self, t: float, state, torque: float, tension: float) -> None:
-        """One state at mission time `t` into the phase tracker, the ledger and the
+    def take(self, sample) -> None:
+        """One state, at mission time, into the phase tracker, the ledger and the
         protection."""
+        t, state, torque, tension = sample.t, sample.state, sample.torque, sample.tension
         if self.summary_sent or t <= self.sim_time:
             return  # after the end, or a state offered again (lockstep resend)
         self.sim_time = t
@@ -153,29 +147,28 @@ class SupervisorNode(Node):
             self.event(f"measured phase {phase}")
         self.measured.add(t, state, torque, tension)
         level = self.monitor.level
-        if self.monitor.update(t, tension) == "trip" and level != "trip":
+        if self.monitor.update(t, tension) == PROTECTION_TRIP and level != PROTECTION_TRIP:
             self.event(f"tension trip: filtered {self.monitor.filtered:.6g} N >= "
                        f"{self.opts['tension_trip']:.6g} N")
-            action = names.MODE_ABORT if self.opts["trip_action"] == "abort" else names.MODE_HOLD
-            self.set_mode(action, "tension trip")
-            self.publish_summary("tripped")
-        if self.mode == names.MODE_HOLD and not self.hold_confirmed and torque == 0.0 \
+            self.set_mode(self.opts["trip_action"], "tension trip")
+            self.publish_summary(OUTCOME_TRIPPED)
+        if self.mode == MODE_HOLD and not self.hold_confirmed and torque == 0.0 \
                 and state.length_rate == 0.0:
             self.hold_confirmed = True  # the measured state shows the hold took effect
             self.event("sling held: winch stopped, hub torque zero")
-            if self.monitor.level == "trip":
-                self.publish_summary("tripped")
-        elif self.mode != names.MODE_HOLD:
+            if self.monitor.level == PROTECTION_TRIP:
+                self.publish_summary(OUTCOME_TRIPPED)
+        elif self.mode != MODE_HOLD:
             self.hold_confirmed = False
         self.check_agreement(t, phase)
         if phase == COMPLETE:
-            self.finish("complete")
+            self.finish(OUTCOME_COMPLETE)
         elif self.controller_phase == ABORTED:
-            self.finish("aborted")
+            self.finish(OUTCOME_ABORTED)
 
     def check_agreement(self, t: float, phase: str) -> None:
         ctrl = self.controller_phase
-        if ctrl in ("waiting", ABORTED) or ctrl == phase or self.mode != names.MODE_RUN:
+        if ctrl in (WAITING, ABORTED) or ctrl == phase or self.mode != MODE_RUN:
             self.disagree_since = None
             return
         if self.disagree_since is None:
@@ -189,7 +182,7 @@ class SupervisorNode(Node):
 
     def publish_summary(self, outcome: str) -> dict:
         """The run so far as the sensors saw it (latched: a late reader gets it too)."""
-        summary = self.measured.summary(self.tracker.transitions, self.plan)
+        summary = self.measured.summary(self.tracker.transitions)
         summary.update(steps=len(self.measured.rows) - 1, events=self.events, outcome=outcome,
                        held=self.hold_confirmed,
                        peak_filtered_tension_N=self.monitor.peak_filtered,
@@ -210,26 +203,26 @@ class SupervisorNode(Node):
         if self.last_state_wall is None or (time.monotonic() - self.last_state_wall
                                             > self.opts["stale_timeout"]):
             level, message = DiagnosticStatus.STALE, "no state received"
-        elif self.monitor.level == "trip":
+        elif self.monitor.level == PROTECTION_TRIP:
             level, message = DiagnosticStatus.ERROR, f"tension trip latched ({self.mode})"
-        elif self.mode == names.MODE_ABORT:
+        elif self.mode == MODE_ABORT:
             level, message = DiagnosticStatus.ERROR, "aborted"
-        elif self.monitor.level == "warn":
+        elif self.monitor.level == PROTECTION_WARN:
             level, message = DiagnosticStatus.WARN, "tension above the warning threshold"
         elif self.disagreement:
             level, message = DiagnosticStatus.WARN, (
                 f"phase disagreement: controller {self.controller_phase}, "
                 f"measured {self.tracker.phase}")
-        elif self.mode == names.MODE_HOLD:
+        elif self.mode == MODE_HOLD:
             level, message = DiagnosticStatus.WARN, "held"
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
         filtered = self.monitor.filtered
         array.status = [convert.status(self.get_name(), level, message, {
-            "sim_time_s": f"{max(self.sim_time, 0.0):.9f}", "measured_phase": self.tracker.phase,
+            names.SIM_TIME_KEY: f"{max(self.sim_time, 0.0):.9f}", "measured_phase": self.tracker.phase,
             "controller_phase": self.controller_phase, "mode": self.mode,
             "tension_filtered_N": "nan" if filtered is None else f"{filtered:.6g}",
-            "protection": self.monitor.level, "mission_time_planned_s": f"{self.plan.mission_time:.3f}",
+            "protection": self.monitor.level, "mission_time_planned_s": f"{self.setup.plan.mission_time:.3f}",
             "summary_published": self.summary_sent, "bad_states": self.bad_states})]
         self.diag_pub.publish(array)
 

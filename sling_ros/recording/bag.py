@@ -31,6 +31,7 @@ STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 SUFFIXES = {"mcap": ".mcap", "sqlite3": ".db3"}
 ROSBAG2_VERSION = 9  # Jazzy's
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)  # its RIHS01 hashes equal the publishers'
+MISSION_KEY = "sling.mission"  # custom_data entry holding the resolved mission (YAML)
 YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when the wheel has it
 YAML_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 

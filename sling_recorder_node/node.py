@@ -5,7 +5,7 @@ clock (sim time under use_sim_time); offered QoS profiles and message
 definitions recorded; the resolved mission kept in the bag's custom data.
 
 The bag is closed file by file every `segment_period` seconds of wall time
-(sling_ros.recording), so a SIGKILL loses at most that much, plus the ~0.1 s a
+(sling_ros.recording.bag), so a SIGKILL loses at most that much, plus the ~0.1 s a
 file takes to close; SIGINT and SIGTERM close it cleanly.
 """
 from __future__ import annotations
@@ -20,11 +20,11 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from .nodes import RECORDER
-from .recording import SegmentedBag
-from .ros import convert, names, qos
-from .ros.params import declare_checked, declare_mission
-from .ros.runner import run_node
+from sling_ros.nodes import RECORDER
+from sling_ros.recording.bag import MISSION_KEY, SegmentedBag
+from sling_ros.ros import convert, names, qos
+from sling_ros.ros.params import declare_checked, declare_mission
+from sling_ros.ros.runner import run_node
 
 DIAGNOSTICS_PERIOD = 0.5  # s wall
 DISCOVERY_PERIOD = 1.0  # s wall: look for extra topics on the graph
@@ -43,7 +43,7 @@ class RecorderNode(Node):
         path = self.opts["bag_path"] or (
             f"runs/{datetime.now(timezone.utc):%Y%m%dT%H%M%SZ}-recording")
         self.bag = SegmentedBag(Path(path), self.opts["storage"], {
-            "sling.mission": yaml.safe_dump(mission.to_dict(), sort_keys=False)})
+            MISSION_KEY: yaml.safe_dump(mission.to_dict(), sort_keys=False)})
         self.wanted = [t.strip() for t in self.opts["extra_topics"].split(",") if t.strip()]
         self.recording: dict[str, object] = {}  # resolved topic -> its subscription
         for topic, msgtype in names.TOPIC_TYPES.items():

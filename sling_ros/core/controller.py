@@ -1,0 +1,156 @@
+"""The sampled mission controller: one (hub torque, winch rate) command per control
+period, from the scenario's phases and the state it answers. The ROS controller
+node and the offline closed-loop run both call `MissionController.command`."""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+from . import laws
+from .config import Mission
+from .dynamics import SlingState, hub_swing_frequency, hub_torque_for
+from .phases import HubProfile, MissionSetup, PhaseSequence, WinchSchedule, prepare
+from .plant import predict_rate
+from .vocabulary import ABORTED, COMPLETE
+
+# Fraction of a tracking error (hub rate, tether length) removed per control period,
+# on top of the schedule's feedforward. Deadbeat (1) would ring once commands arrive a
+# period late, as they do in realtime mode or on hardware with latency.
+FEEDBACK_GAIN = 0.5
+
+
+class Command(NamedTuple):
+    torque: float  # hub motor torque (N m)
+    winch_rate: float  # tether reel-out rate (m/s)
+    phase: str
+    phi_nominal: float  # the phase's reference tether angle (rad)
+
+
+class MissionController:
+    """The sampled controller: one `command(t, state)` per control period.
+
+    Hub: a prescribed rate profile is realised by inverse dynamics over the step
+    (the profile's change as feedforward, plus FEEDBACK_GAIN of the rate error);
+    constant power uses P/theta_dot. Winch: a length schedule is tracked the same
+    way; a feedback law is evaluated on the measured state. The winch never reels
+    past final_length.
+
+    Parameters
+    ----------
+    setup : the mission (or its MissionSetup, to share one plan with the caller).
+    """
+
+    def __init__(self, setup: Mission | MissionSetup):
+        setup = prepare(setup)
+        self.mission = setup.mission
+        self.plan = setup.plan
+        self.params = setup.params
+        # The model the controller predicts with: the sling without actuator
+        # limits, except the winch's acceleration limit, which shapes L(t).
+        self._ideal = dataclasses.replace(self.params, power_limit=math.inf,
+                                          torque_limit=math.inf, winch_rate_limit=math.inf)
+        self.dt = self.mission.control_period
+        self.sequence = PhaseSequence(setup)
+        self._slope_cache: tuple | None = None  # (L, phi, slope) of _slope
+
+    @property
+    def phase(self) -> str:
+        return self.sequence.name
+
+    @property
+    def transitions(self) -> list[tuple[str, float]]:
+        """(phase name, start time s) of every phase entered so far."""
+        return self.sequence.transitions
+
+    @property
+    def complete(self) -> bool:
+        return self.phase == COMPLETE
+
+    @property
+    def held(self) -> bool:
+        return self.sequence.held
+
+    @property
+    def aborted(self) -> bool:
+        return self.phase == ABORTED
+
+    def hold(self, t: float) -> None:
+        """Stop the winch and the hub motor; the schedule's clock stops with them."""
+        self.sequence.hold(t)
+
+    def resume(self, t: float) -> None:
+        """Continue the schedule where the hold stopped it."""
+        self.sequence.resume(t)
+
+    def abort(self, t: float) -> None:
+        """End the mission: winch stopped and hub torque zero from now on."""
+        self.sequence.abort(t)
+
+    def command(self, t: float, s: SlingState) -> Command:
+        """The command answering state `s` measured at time `t` (s)."""
+        if self.held or self.aborted:
+            return Command(0.0, 0.0, self.phase, 0.0)
+        ph, tau = self.sequence.update(t, s)
+        dt, lf, p = self.dt, self.mission.final_length, self.params
+        # Winch first: the hub's inverse dynamics depend on the rate it will reel at.
+        if isinstance(ph.winch, WinchSchedule):
+            length = ph.winch.length
+            u = (length(tau + dt) - length(tau) + FEEDBACK_GAIN * (length(tau) - s.length)) / dt
+        else:
+            u = ph.winch.rate(tau, s)
+        gap = lf - s.length
+        u = min(u, gap / dt)
+        if math.isfinite(p.winch_accel_limit):  # brake in time to stop at final_length
+            u = min(u, math.sqrt(2.0 * p.winch_accel_limit * max(gap, 0.0)))
+        if isinstance(ph.hub, HubProfile):
+            rate = ph.hub.rate
+            torque = self._torque_reaching(
+                s, u, rate(tau + dt) - (1.0 - FEEDBACK_GAIN) * (rate(tau) - s.theta_dot))
+        else:
+            torque = laws.power_torque(ph.hub.power, s.theta_dot)
+            if self._may_pass(s, torque, ph.hub.cap):  # land on the cap instead of passing it
+                torque = min(torque, self._torque_reaching(s, u, ph.hub.cap))
+        return Command(torque, u, ph.name, ph.nominal_angle(tau, s))
+
+    def _torque_reaching(self, s: SlingState, winch_rate: float, target_rate: float) -> float:
+        """Inverse dynamics over one control period: the held torque after which the
+        hub turns at `target_rate` (deadbeat rate feedback).
+
+        The instantaneous inverse dynamics (`hub_torque_for`) is not enough: a light
+        hub swings against the tether within a period, so the torque is found on
+        the model's own step, which is affine in the torque to first order (one
+        secant from the instantaneous guess).
+        """
+        p, dt = self._ideal, self.dt
+        guess = hub_torque_for(p, s._replace(length_rate=winch_rate),
+                               (target_rate - s.theta_dot) / dt)
+        reached = predict_rate(p, s, dt, guess, winch_rate)
+        slope = self._slope(s, guess, winch_rate, reached)
+        if not slope > 0.0:  # cannot happen below the period limit the mission config enforces
+            return guess
+        return guess + (target_rate - reached) / slope
+
+    def _slope(self, s: SlingState, guess: float, winch_rate: float, reached: float) -> float:
+        """d(theta_dot after a period)/d(torque): found with a probe step, and reused
+        while the tether's length and angle stay within 2 % and 0.02 rad (it varies
+        slowly with them, and only scales the small correction to the guess)."""
+        cached = self._slope_cache
+        if cached and abs(s.length - cached[0]) <= 0.02 * cached[0] \
+                and abs(s.phi - cached[1]) <= 0.02:
+            return cached[2]
+        probe = 1e-3 * abs(guess) + self._ideal.hub_inertia * abs(s.theta_dot) * 1e-6 / self.dt \
+            + 1e-12
+        slope = (predict_rate(self._ideal, s, self.dt, guess + probe, winch_rate) - reached) / probe
+        self._slope_cache = (s.length, s.phi, slope)
+        return slope
+
+    def _may_pass(self, s: SlingState, torque: float, cap: float) -> bool:
+        """Could `torque` held for a period take the hub past `cap`? A cheap bound:
+        the whole sling's spin-up over the period plus the light hub's swing
+        against the tether, tau / (I_hub omega)."""
+        m, r, inertia = self._ideal.payload_mass, self._ideal.hub_radius, self._ideal.hub_inertia
+        whole = laws.system_inertia(inertia, m, r, s.length, s.phi)
+        swing = hub_swing_frequency(m, r, inertia, s.length, max(s.theta_dot, 1e-12))
+        reach = self.dt * torque / whole + torque / (inertia * swing)
+        return s.theta_dot + min(reach, self.dt * torque / inertia) >= cap

@@ -1,0 +1,352 @@
+"""Scenario schedules (Tables 1-3): the phases of a mission, their laws and their
+end conditions, and the mission's set-up (plan and initial conditions).
+
+A mission is a sequence of phases named `initial_spin`, `deployment`,
+`final_spin`. Each phase pairs a hub law (a prescribed rate profile realised by
+inverse dynamics, or constant power) with a winch law (a nominal length
+schedule, or a feedback rate on the measured state) and an `End`. The same
+phase objects drive the sampled controller (the ROS controller node and the
+offline closed-loop run), the supervisor's phase tracker (on measured states)
+and, in continuous time, the solve_ivp reference run (each `End` is its event).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, NamedTuple
+
+from . import laws
+from .config import Mission
+from .dynamics import PlantParams, SlingState, kinetic_energy
+from .planner import Plan, control_i_deployment_time, plan
+from .vocabulary import (ABORTED, COMPLETE, DEPLOY_SCHEDULED, DEPLOYMENT, FINAL_SPIN,
+                         INITIAL_SPIN)
+
+LENGTH_TOL = 1e-9  # deployment ends within this fraction of final_length
+RATE_TOL = 1e-6  # a rate-ended phase ends within this fraction of its target rate
+TIME_TOL = 1e-12  # a timed phase ends within this fraction of its duration
+
+
+# ------------------------------------------------------------------ hub laws
+@dataclass(frozen=True)
+class HubProfile:
+    """Prescribed hub rate w(tau) = min(start + alpha tau, cap) (unlimited power);
+    rad/s, rad/s^2, rad/s."""
+
+    start: float
+    alpha: float
+    cap: float
+
+    def rate(self, tau: float) -> float:
+        return min(self.start + self.alpha * tau, self.cap)
+
+    def accel(self, tau: float) -> float:
+        return self.alpha if self.start + self.alpha * tau < self.cap else 0.0
+
+
+@dataclass(frozen=True)
+class HubPower:
+    """Constant power P/theta_dot (Eq. 35; W), never driving the hub past `cap` (rad/s)."""
+
+    power: float
+    cap: float = math.inf
+
+
+# ---------------------------------------------------------------- winch laws
+@dataclass(frozen=True)
+class WinchSchedule:
+    """A nominal length schedule L(tau) (m) with its rate (m/s); the winch tracks it."""
+
+    length: Callable[[float], float]
+    rate: Callable[[float], float]
+
+
+@dataclass(frozen=True)
+class WinchFeedback:
+    """A reel-out rate (m/s) computed from the measured state: u(tau, state)."""
+
+    rate: Callable[[float, SlingState], float]
+
+
+# ------------------------------------------------------------ end conditions
+@dataclass(frozen=True)
+class End:
+    """When a phase ends: the tether out to `value` m (LENGTH), the hub up to `value`
+    rad/s (RATE), `value` s into the phase (TIME), or never (NEVER). The one
+    definition the controller, the supervisor's tracker and the continuous
+    reference's solve_ivp event are derived from."""
+
+    LENGTH, RATE, TIME, NEVER = "length", "rate", "time", "never"
+    kind: str
+    value: float = 0.0
+
+    def reached(self, tau: float, s: SlingState) -> bool:
+        """Whether the phase is over at `tau` s into it, in state `s` (within the
+        tolerances that keep round-off from missing an end by a sample)."""
+        if self.kind == End.LENGTH:
+            return s.length >= self.value - LENGTH_TOL * self.value
+        if self.kind == End.RATE:
+            return s.theta_dot >= self.value * (1.0 - RATE_TOL)
+        if self.kind == End.TIME:
+            return tau >= self.value * (1.0 - TIME_TOL)
+        return False
+
+    def event(self, t_start: float, schedule: Callable[[float], float] | None = None):
+        """A terminal solve_ivp event on y = (theta, theta_dot, phi, phi_dot, L, ...)
+        for a phase that began at `t_start`, or None for NEVER: the same end, as a
+        function that crosses zero upwards there. A length schedule, if the phase
+        has one, ends the phase when its nominal length does: integration error must
+        not leave L a hair short of the end, waiting."""
+        kind, value = self.kind, self.value
+        if kind == End.NEVER:
+            return None
+
+        def crossing(t, y):
+            if kind == End.LENGTH:
+                length = max(y[4], schedule(t - t_start)) if schedule else y[4]
+                return length - value + LENGTH_TOL * value
+            if kind == End.RATE:
+                return y[1] - value * (1.0 - RATE_TOL)
+            return t - t_start - value
+        crossing.terminal, crossing.direction = True, 1
+        return crossing
+
+
+NEVER = End(End.NEVER)
+
+
+@dataclass(frozen=True)
+class Phase:
+    name: str
+    hub: HubProfile | HubPower
+    winch: WinchSchedule | WinchFeedback
+    end: End
+    nominal_angle: Callable[[float, SlingState], float]  # reference phi (rad)
+
+    def event(self, t_start: float):
+        """The solve_ivp event of this phase's end (see `End.event`)."""
+        schedule = self.winch.length if isinstance(self.winch, WinchSchedule) else None
+        return self.end.event(t_start, schedule)
+
+
+def _hold(length: float) -> WinchSchedule:
+    return WinchSchedule(lambda tau: length, lambda tau: 0.0)
+
+
+def _zero(tau: float, s: SlingState) -> float:
+    return 0.0
+
+
+PhaseFactory = Callable[[float, SlingState], Phase]  # (start time, state at start) -> Phase
+
+
+def build_phases(ms: Mission, pl: Plan) -> tuple[PhaseFactory, ...]:
+    """The scenario's schedule: one factory per phase, called when the phase begins.
+
+    Factories, because a deployment is anchored at the length measured when it
+    starts (L0 > 0: L = 0 is a singularity of the tether-angle equation).
+    """
+    m, r, lf, power = ms.payload_mass, ms.hub_radius, ms.final_length, ms.power_limit
+    w0, w1, wf, phi_d = ms.deploy_start_rate, ms.deploy_end_rate, ms.final_rate, ms.deploy_angle
+    alpha = pl.deploy_alpha
+    deployed = End(End.LENGTH, lf)
+
+    def ahead(s):
+        """The tether angle half a control period ahead: a feedback law evaluated there
+        makes up for the half-period lag of the zero-order hold, so the sampled law
+        converges to the continuous one at second order in the control period."""
+        return s.phi + 0.5 * ms.control_period * s.phi_dot
+
+    def initial_spin(t0, s0):
+        return Phase(INITIAL_SPIN, HubProfile(w0, 0.0, w0), _hold(s0.length), End(End.RATE, w0),
+                     _zero)
+
+    def deployment(t0, s0):
+        l0 = s0.length
+        if ms.unlimited_power and ms.constant_rate_deployment:  # Control I, Eqs. 30-33
+            t_t, t_d = control_i_deployment_time(r, lf, w0, phi_d, ms.beta, l0)
+            v = laws.control_i_rate(r, w0, phi_d)
+
+            def angle(tau, s=None):
+                return laws.modified_angle(tau, t_t, t_d, phi_d)
+
+            def length(tau):
+                if tau <= t_t or t_d == t_t:  # constant angle (beta = 0: no ramp at all)
+                    return min(l0 + v * tau, lf)
+                span = t_d - t_t
+                x = min(tau, t_d) - t_t
+                ramp = 0.5 * r * w0 * span / phi_d * (
+                    math.cos(phi_d * (1.0 - x / span)) - math.cos(phi_d))
+                return min(l0 + v * t_t + ramp, lf)
+
+            return Phase(DEPLOYMENT, HubProfile(w0, 0.0, w0),
+                         WinchSchedule(length, lambda tau: laws.control_i_rate(r, w0, angle(tau))),
+                         deployed, angle)
+        if ms.unlimited_power:  # Control II (Eqs. 13-14 from L0)
+            def length(tau):
+                return min(laws.control_ii_length(r, w0, alpha, phi_d, l0, tau)[0], lf)
+
+            return Phase(DEPLOYMENT, HubProfile(w0, alpha, w1),
+                         WinchSchedule(length, lambda tau: laws.control_ii_length(
+                             r, w0, alpha, phi_d, l0, tau)[1]),
+                         deployed, lambda tau, s: phi_d)
+        hub = HubPower(power)
+        if ms.constant_rate_deployment:  # constrained Control I
+            def angle(tau, s):
+                return laws.control_i_power_angle(power, m, r, w0, s.length)
+            if ms.deploy_law == DEPLOY_SCHEDULED:  # L(t) of corrected Eq. 41, Table 3
+                def length(tau):
+                    return min(laws.control_i_power_length(power, m, r, w0, l0, tau), lf)
+
+                def rate(tau):
+                    return 0.5 * power / (m * w0 * w0 * (r + length(tau)))  # Eq. 40
+                winch = WinchSchedule(length, rate)
+            else:  # Eq. 7 on the measured hub rate and tether angle (Fig. 5)
+                winch = WinchFeedback(lambda tau, s: laws.control_i_rate(r, s.theta_dot, ahead(s)))
+            return Phase(DEPLOYMENT, hub, winch, deployed, angle)
+
+        def angle2(tau, s):  # constrained Control II: Eq. 43's angle for the measured state
+            return laws.control_ii_power_angle(power, ms.hub_inertia, m, r, s.theta_dot, alpha,
+                                               s.length)
+
+        def rate2(tau, s):  # Eq. 9 on the measured state, like Eq. 7 in Fig. 5
+            return laws.control_ii_rate(r, s.theta_dot, alpha, ahead(s), s.length)
+        return Phase(DEPLOYMENT, hub, WinchFeedback(rate2), deployed, angle2)
+
+    def final_spin(t0, s0):
+        if ms.unlimited_power:  # Control III: constant acceleration, L = L_f (Eqs. 16-18)
+            a = pl.final_spin_accel
+            hub = HubProfile(w1, a, wf)
+            return Phase(FINAL_SPIN, hub, _hold(lf), End(End.TIME, (wf - w1) / a),
+                         lambda tau, s: laws.control_iii_angle(r, lf, a, hub.rate(tau)))
+
+        def angle(tau, s):  # Eq. 16 at the Eq. 44 acceleration of the moment
+            inertia = laws.system_inertia(ms.hub_inertia, m, r, lf, s.phi)
+            return laws.control_iii_angle(r, lf, power / (inertia * s.theta_dot), s.theta_dot)
+        return Phase(FINAL_SPIN, HubPower(power, wf), _hold(lf), End(End.RATE, wf), angle)
+
+    phases = [initial_spin, deployment]
+    if ms.has_final_spin:
+        phases.append(final_spin)
+    return tuple(phases)
+
+
+def hold_phase(ms: Mission, length: float) -> Phase:
+    """After the mission: hold the final hub rate and the tether length."""
+    return Phase(COMPLETE, HubProfile(ms.final_rate, 0.0, ms.final_rate), _hold(length), NEVER,
+                 _zero)
+
+
+def aborted_phase() -> Phase:
+    """After an abort: winch stopped and hub torque zero, for good."""
+    return Phase(ABORTED, HubPower(0.0), _hold(0.0), NEVER, _zero)
+
+
+class InitialConditions(NamedTuple):
+    """Where the mission's first sample is: time (s), state, input energy so far (J)."""
+
+    time: float
+    state: SlingState
+    input_energy: float
+
+
+@dataclass(frozen=True)
+class MissionSetup:
+    """Everything a run derives from its mission once: the plan, the plant, the
+    phases and the initial conditions. Made by `prepare`, passed to the simulators,
+    the controller, the supervision and the report."""
+
+    mission: Mission
+    plan: Plan
+    params: PlantParams
+    phases: tuple[PhaseFactory, ...]
+    initial: InitialConditions
+
+
+def prepare(ms: Mission | MissionSetup) -> MissionSetup:
+    """Plan the mission and find where it starts (a MissionSetup is returned as it is).
+
+    With a torque-limited motor the hub starts at rest and the initial spin is
+    simulated. With an ideal motor the retracted sling is spun up as a rigid body
+    (the paper): instantly for unlimited power, in KE/P seconds at constant power;
+    the simulation then starts at the deployment with the tether at its nominal
+    angle (deploy_angle; Eq. 39/42 or Eq. 43 for constrained power), phi_dot = 0.
+
+    Raises
+    ------
+    InfeasibleError
+        The plan has no solution for this mission.
+    """
+    if isinstance(ms, MissionSetup):
+        return ms
+    pl = plan(ms)
+    params = PlantParams.from_mission(ms)
+    phases = build_phases(ms, pl)
+    l0, w0 = ms.initial_length, ms.deploy_start_rate
+    if math.isfinite(ms.torque_limit):
+        initial = InitialConditions(0.0, SlingState(0.0, 0.0, 0.0, 0.0, l0, 0.0), 0.0)
+    else:
+        rest = SlingState(0.0, w0, 0.0, 0.0, l0, 0.0)
+        first = phases[1](0.0, rest)
+        # Eq. 39/42 is a small-angle law: on a short tether it can exceed 90 deg; saturate.
+        s0 = rest._replace(phi=min(first.nominal_angle(0.0, rest), laws.HALF_PI))
+        ke = kinetic_energy(params, s0)
+        initial = InitialConditions(0.0 if ms.unlimited_power else ke / ms.power_limit, s0, ke)
+    return MissionSetup(ms, pl, params, phases, initial)
+
+
+class PhaseSequence:
+    """The phases of a mission in order, each entered when its predecessor's end is
+    reached, with a clock that a hold stops. The controller follows it on the
+    state it answers; the supervisor on the states it measures."""
+
+    def __init__(self, setup: MissionSetup):
+        self.setup = setup
+        self._index = -1
+        self._phase: Phase | None = None
+        self._start = 0.0
+        self._held_since: float | None = None
+        self.transitions: list[tuple[str, float]] = []  # (phase name, start time)
+
+    @property
+    def name(self) -> str:
+        return self._phase.name if self._phase else INITIAL_SPIN
+
+    @property
+    def held(self) -> bool:
+        return self._held_since is not None
+
+    def hold(self, t: float) -> None:
+        """Stop the schedule's clock at `t`."""
+        if self._held_since is None and self.name != ABORTED:
+            self._held_since = t
+
+    def resume(self, t: float) -> None:
+        """Restart the schedule's clock where the hold stopped it."""
+        if self._held_since is not None:
+            self._start += t - self._held_since
+            self._held_since = None
+
+    def abort(self, t: float) -> None:
+        """End the mission for good."""
+        if self.name != ABORTED:
+            self._held_since = None
+            self._phase = aborted_phase()
+            self.transitions.append((ABORTED, t))
+
+    def _advance(self, t: float, s: SlingState) -> None:
+        self._index += 1
+        factories = self.setup.phases
+        self._phase = (factories[self._index](t, s) if self._index < len(factories)
+                       else hold_phase(self.setup.mission, s.length))
+        self._start = t
+        self.transitions.append((self._phase.name, t))
+
+    def update(self, t: float, s: SlingState) -> tuple[Phase, float]:
+        """The phase in force at (t, s) and the time into it (s), entering the next
+        ones whose predecessors have ended."""
+        if self._phase is None:
+            self._advance(t, s)
+        while self._phase.end.reached(t - self._start, s):
+            self._advance(t, s)
+        return self._phase, t - self._start

@@ -1,0 +1,78 @@
+"""The summary of a run, offline or measured: phases, mission time, tension peak
+and energies, from a time series and the phase transitions. Used by the offline
+simulators, the supervisor and the report alike."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .phases import MissionSetup
+from .vocabulary import COMPLETE, INITIAL_SPIN
+
+
+def summarize(setup: MissionSetup, series: dict[str, np.ndarray],
+              transitions: list[tuple[str, float]]) -> dict:
+    """Phases, mission time, tension peak and energies of a run.
+
+    Parameters
+    ----------
+    setup : the mission's set-up (its plan and initial conditions).
+    series : time series with at least t (s), tension (N), kinetic_energy,
+        input_energy, braking_energy (J), theta_dot (rad/s), length (m).
+    transitions : (phase name, start time s), in order.
+
+    Returns
+    -------
+    dict
+        JSON-ready but for non-finite floats (see `jsonable`); times in s, energies
+        in J, tension in N.
+    """
+    ms, pl = setup.mission, setup.plan
+    starts = dict(transitions)
+    # An ideal motor spins the rigid sling up before the run's first sample: the
+    # mission began that long before it (0 s with a torque-limited motor).
+    starts[INITIAL_SPIN] = transitions[0][1] - setup.initial.time
+    names = [n for n, _ in transitions if n != COMPLETE]
+    t = series["t"]
+    phases = []
+    for i, name in enumerate(names):
+        end = starts.get(names[i + 1] if i + 1 < len(names) else COMPLETE, math.nan)
+        energy = (np.interp(end if math.isfinite(end) else t[-1], t, series["input_energy"])
+                  - (0.0 if i == 0 else np.interp(starts[name], t, series["input_energy"])))
+        phases.append({"name": name, "start_s": starts[name], "duration_s": end - starts[name],
+                       "input_energy_J": float(energy)})
+    completed = COMPLETE in starts
+    mission_time = starts.get(COMPLETE, math.nan) - starts[INITIAL_SPIN]
+    at_end = int(np.searchsorted(t, starts[COMPLETE])) if completed else len(t) - 1
+    at_end = min(at_end, len(t) - 1)
+    peak = int(np.argmax(series["tension"]))
+    return {
+        "scenario": ms.scenario,
+        "unlimited_power": ms.unlimited_power,
+        "deploy_law": None if ms.unlimited_power else ms.deploy_law,
+        "control_period_s": ms.control_period,
+        "completed": completed,
+        "mission_time_s": mission_time,
+        "phases": phases,
+        "peak_tension_N": float(series["tension"][peak]),
+        "peak_tension_time_s": float(t[peak]),
+        "nominal_tension_N": pl.nominal_tension,
+        "final_kinetic_energy_J": float(series["kinetic_energy"][at_end]),
+        "input_energy_J": float(series["input_energy"][at_end]),
+        "tether_braking_energy_J": float(series["braking_energy"][at_end]),
+        "final_hub_rate_rad_s": float(series["theta_dot"][at_end]),
+        "final_length_m": float(series["length"][at_end]),
+        "run_end_s": float(t[-1]),
+    }
+
+
+def jsonable(value):
+    """A summary for JSON, which has no NaN or infinity: those become null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    return value

@@ -1,0 +1,21 @@
+"""The time grid shared by every run: sample times on the nanosecond grid of ROS
+stamps, so that a ROS run and the offline run evaluate the laws at the very same
+instants. No other core module is needed here."""
+from __future__ import annotations
+
+
+def nanoseconds(t: float) -> int:
+    """Time `t` (s) as the integer nanoseconds of a ROS stamp (rounded to nearest)."""
+    return round(t * 1e9)
+
+
+def sample_time(t0: float, k: int, dt: float) -> float:
+    """Time (s) of control step `k` of a run that starts at `t0` with period `dt` (s),
+    rounded to the nanosecond grid."""
+    return nanoseconds(t0 + k * dt) / 1e9
+
+
+def run_time_limit(mission_time: float, dt: float) -> float:
+    """How long (s) a run may go on without completing before it is stopped: three
+    times the planned mission time, plus 100 control periods."""
+    return 3.0 * mission_time + 100.0 * dt

@@ -1,0 +1,31 @@
+"""The words of a mission, each defined once: phases, simulator and run modes,
+supervisor modes, protection levels, trip actions and outcomes. Every module (core,
+ROS glue, CLI) and every message that carries one of them uses these constants."""
+
+# Mission phases, in order; `COMPLETE` holds the final rate and length after the last.
+INITIAL_SPIN, DEPLOYMENT, FINAL_SPIN = "initial_spin", "deployment", "final_spin"
+COMPLETE = "complete"
+ABORTED = "aborted"  # after an abort: winch stopped, hub torque zero, for good
+WAITING = "waiting"  # the controller's phase before the mission is started
+PHASES = (INITIAL_SPIN, DEPLOYMENT, FINAL_SPIN, COMPLETE)  # index = the series' "phase" column
+
+# Scenarios of the paper's Table 1 and the constrained-power deployment laws.
+SCENARIOS = ("A", "B", "C", "D")
+CONTROL_I_SCENARIOS = ("A", "B")  # deploy at a constant hub rate (C and D accelerate: Control II)
+DEPLOY_MEASURED, DEPLOY_SCHEDULED = "measured", "scheduled"
+DEPLOY_LAWS = (DEPLOY_MEASURED, DEPLOY_SCHEDULED)
+
+# How the plant is run: the simulator in lockstep or realtime, or external motor drivers.
+LOCKSTEP, REALTIME, DRIVERS = "lockstep", "realtime", "drivers"
+SIM_MODES = (LOCKSTEP, REALTIME)
+RUN_MODES = (LOCKSTEP, REALTIME, DRIVERS)
+
+# The supervisor's command to the controller.
+MODE_RUN, MODE_HOLD, MODE_ABORT = "run", "hold", "abort"
+TRIP_ACTIONS = (MODE_HOLD, MODE_ABORT)
+
+# Tension protection levels (latched trip).
+PROTECTION_OK, PROTECTION_WARN, PROTECTION_TRIP = "ok", "warn", "trip"
+
+# Outcomes of a mission, as the supervisor's summary reports them.
+OUTCOME_COMPLETE, OUTCOME_TRIPPED, OUTCOME_ABORTED = COMPLETE, "tripped", ABORTED

@@ -1,0 +1,129 @@
+"""Node processes: a locked ROS domain, the executables, their parameters, start
+and stop by PID."""
+from __future__ import annotations
+
+import fcntl
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+from ..core.errors import SlingError
+from ..core.vocabulary import DRIVERS
+from ..nodes import NODES, PACKAGE, PLANT, RECORDING, SIM, SUPERVISOR, RECORDER, NodeSpec
+from ..ros.runner import DUMP_STACKS
+
+DOMAINS = range(20, 101)  # ROS_DOMAIN_IDs `sling run` picks from when none is given
+STOP_GRACE = 5.0  # s for a node to end on SIGINT before SIGKILL
+STACK_DUMP_WAIT = 0.5  # s for a hung node to write its threads' stacks to its log
+
+Procs = list[tuple[str, subprocess.Popen]]  # (executable, process)
+
+
+class RunError(SlingError):
+    """The graph cannot be started or run as asked."""
+
+
+@contextmanager
+def ros_domain(requested: int | None):
+    """A ROS_DOMAIN_ID no other `sling run` on this machine holds (a lock per domain)."""
+    candidates = [requested] if requested is not None else list(DOMAINS)
+    for domain in candidates:
+        path = Path(tempfile.gettempdir()) / f"sling-ros-domain-{domain}.lock"
+        fh = open(path, "w")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            continue
+        try:
+            yield domain
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+            fh.close()
+        return
+    raise RunError(f"no free ROS domain among {candidates[0]}..{candidates[-1]} "
+                   "(another `sling run` holds each)")
+
+
+def executable(name: str) -> str:
+    """The node executable: beside this interpreter (a venv), on PATH, or in an
+    ament prefix's lib/sling_ros (a colcon install)."""
+    here = Path(sys.executable).parent / name
+    if here.exists():
+        return str(here)
+    found = shutil.which(name)
+    if found:
+        return found
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        candidate = Path(prefix) / "lib" / PACKAGE / name
+        if prefix and candidate.exists():
+            return str(candidate)
+    raise RunError(f"executable {name!r} not found (install the package: pip install -e .)")
+
+
+def node_environment(domain: int) -> dict[str, str]:
+    """The environment of a node on `domain`, its discovery kept on this host."""
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                PYTHONUNBUFFERED="1")
+
+
+def graph(mode: str, record: bool) -> tuple[NodeSpec, ...]:
+    """The nodes a run starts: all but the plant in drivers mode, the recorder if recording."""
+    return tuple(spec for spec in NODES
+                 if not (mode == DRIVERS and spec.role == PLANT)
+                 and (record or spec.role != RECORDING))
+
+
+def graph_params(ms, mode: str, real_time_factor: float = 1.0, supervision: dict | None = None,
+                 bag: Path | None = None, specs=NODES):
+    """The parameters of the nodes in `specs`: the mission for all, and each node's own
+    (the recorder writes to `bag`, by default runs/<UTC time>; it stamps on sim
+    time when the simulator is the plant)."""
+    from ..ros.params import GraphParams, mission_parameters
+    own = {SIM.name: {"mode": mode, "real_time_factor": float(real_time_factor)},
+           SUPERVISOR.name: {k: v for k, v in (supervision or {}).items() if v is not None},
+           RECORDER.name: {"bag_path": str(bag or ""), "use_sim_time": mode != DRIVERS}}
+    return GraphParams(mission_parameters(ms), {spec.name: own.get(spec.name, {})
+                                                for spec in specs})
+
+
+def start_nodes(specs, params_path: Path, domain: int, log_dir: Path) -> Procs:
+    """Start each node with the params file; its output goes to log_dir/<executable>.log."""
+    procs = []
+    env = node_environment(domain)
+    for spec in specs:
+        with open(log_dir / f"{spec.executable}.log", "w") as log:
+            cmd = [executable(spec.executable), "--ros-args", "--params-file", str(params_path)]
+            procs.append((spec.executable, subprocess.Popen(cmd, env=env, stdout=log,
+                                                            stderr=subprocess.STDOUT)))
+    return procs
+
+
+def stop_nodes(procs: Procs) -> dict[str, int]:
+    """SIGINT every node, then SIGKILL what has not ended within STOP_GRACE (after a
+    stack dump to its log); return each one's exit code."""
+    for _, p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + STOP_GRACE
+    codes = {}
+    for name, p in procs:
+        try:
+            codes[name] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:  # hung: have it print where, then kill it
+            p.send_signal(DUMP_STACKS)
+            time.sleep(STACK_DUMP_WAIT)
+            p.kill()
+            codes[name] = p.wait()
+    return codes
+
+
+def dead(procs: Procs) -> list[tuple[str, int]]:
+    """(executable, exit code) of every node that has ended."""
+    return [(n, p.returncode) for n, p in procs if p.poll() is not None]

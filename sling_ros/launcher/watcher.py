@@ -1,0 +1,156 @@
+"""The graph watcher: an rclpy node of `sling run` on the run's domain that reads
+what the graph says of itself (the supervisor's summary, mode and diagnostics,
+the controller's phase, the recorder's counts), tells what the graph still lacks
+before a start, starts the mission and waits for the recorder to drain."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections import deque
+
+from ..core.vocabulary import OUTCOME_TRIPPED, WAITING
+from ..nodes import CONTROLLER, RECORDER, SIM, SUPERVISOR
+from .processes import Procs, RunError, stop_nodes
+
+REPORTS_KEPT = 10  # the recorder's last diagnostics reports
+
+
+class GraphWatcher:
+    """Watch the sling graph on ROS domain `domain` from a node of its own.
+
+    Attributes: summary (the supervisor's last mission summary, a dict, or None),
+    phase (the controller's), mode (the supervisor's, None until heard),
+    sim_time (s, the supervisor's mission time), recorder (its last reports).
+    """
+
+    def __init__(self, domain: int, name: str = "sling_run"):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import String
+        from std_srvs.srv import Trigger
+
+        from ..ros import names, qos
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # read when the context starts
+        self.domain = domain
+        self.context = rclpy.Context()
+        rclpy.init(args=[], context=self.context, domain_id=domain)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.summary: dict | None = None
+        self.phase, self.mode, self.sim_time = WAITING, None, 0.0
+        self.recorder: deque[dict[str, str]] = deque(maxlen=REPORTS_KEPT)
+        node = self.node
+        node.create_subscription(String, names.SUMMARY, self._on_summary, qos.LATCHED)
+        node.create_subscription(String, names.PHASE, lambda m: setattr(self, "phase", m.data),
+                                 qos.LATCHED)
+        node.create_subscription(String, names.SUPERVISOR_MODE,
+                                 lambda m: setattr(self, "mode", m.data), qos.LATCHED)
+        node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self._on_diagnostics,
+                                 qos.DIAGNOSTICS)
+        self._start = node.create_client(Trigger, names.START)
+        self._trigger = Trigger
+        self._executor = SingleThreadedExecutor(context=self.context)
+        self._executor.add_node(node)
+
+    def close(self) -> None:
+        import rclpy
+        self._executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def spin(self, timeout: float = 0.1) -> None:
+        """Take what has arrived, waiting up to `timeout` s for it."""
+        self._executor.spin_once(timeout_sec=timeout)
+
+    def _on_summary(self, msg) -> None:
+        self.summary = json.loads(msg.data)
+
+    def _on_diagnostics(self, msg) -> None:
+        from ..ros import names
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if status.name.endswith(SUPERVISOR.name):
+                try:
+                    self.sim_time = float(values.get(names.SIM_TIME_KEY, "nan"))
+                except ValueError:
+                    self.sim_time = math.nan
+            elif status.name.endswith(RECORDER.name):
+                self.recorder.append(values)
+
+    @property
+    def finished(self) -> bool:
+        """The supervisor has summarised the mission: complete or aborted, or tripped
+        once the hold has taken effect."""
+        s = self.summary
+        return s is not None and (s["outcome"] != OUTCOME_TRIPPED or s["held"])
+
+    def missing(self, ours: set[str], drivers: bool) -> list[str]:
+        """What the graph still lacks before the mission may start. Endpoints are found
+        by node name, as a shared domain (drivers mode) may hold other nodes' endpoints
+        too; the plant is the simulator or, in drivers mode, any other node, which must
+        publish the state reliably (the contract's QoS) for our subscriptions to match."""
+        from rclpy.qos import ReliabilityPolicy
+
+        from ..ros import names
+        node = self.node
+        state, command = (node.resolve_topic_name(t) for t in (names.STATE, names.COMMAND))
+        pubs = {t: node.get_publishers_info_by_topic(t) for t in (state, command)}
+        subs = {t: node.get_subscriptions_info_by_topic(t) for t in (state, command)}
+
+        def has(infos, name: str) -> bool:
+            return any(i.node_name == name for i in infos)
+        checks = [(f"{CONTROLLER.name}'s start service", self._start.service_is_ready()),
+                  (f"{SUPERVISOR.name}'s mode", self.mode is not None),
+                  (f"{CONTROLLER.name} publishing {command}", has(pubs[command], CONTROLLER.name))]
+        checks += [(f"{name} subscribing {state}", has(subs[state], name))
+                   for name in (CONTROLLER.name, SUPERVISOR.name)]
+        if RECORDER.name in ours:  # matched from its side: it records what it receives
+            report = self.recorder[-1] if self.recorder else {}
+            checks += [(f"{RECORDER.name} receiving {topic}",
+                        int(report.get(names.matched_publishers_key(topic), 0)) >= 1)
+                       for topic in (state, command)]
+        if drivers:
+            known = ours | {node.get_name()}
+            publishers = [i for i in pubs[state] if i.node_name not in known]
+            reliable = [i for i in publishers
+                        if i.qos_profile.reliability == ReliabilityPolicy.RELIABLE]
+            found = "" if reliable or not publishers else (
+                f" reliably (found best effort from {', '.join(i.node_name for i in publishers)})")
+            checks += [(f"the motor drivers publishing {state}{found}", bool(reliable)),
+                       (f"the motor drivers subscribing {command}",
+                        any(i.node_name not in known for i in subs[command]))]
+        else:
+            checks += [(f"{SIM.name} publishing {state}", has(pubs[state], SIM.name)),
+                       (f"{SIM.name} subscribing {command}", has(subs[command], SIM.name))]
+        return [what for what, ok in checks if not ok]
+
+    def start_mission(self, timeout: float = 10.0) -> bool:
+        """Call the controller's start service; whether it accepted."""
+        future = self._start.call_async(self._trigger.Request())
+        self._executor.spin_until_future_complete(future, timeout_sec=timeout)
+        return future.done() and future.result().success
+
+    def drain(self, procs: Procs, timeout: float) -> None:
+        """Stop the controller and the simulator, then wait until the recorder's counts
+        of their topics stay put over two reports: it has taken every message they
+        sent. (Motor drivers go on publishing states; only the commands end.)"""
+        from ..ros import names
+        stopped = [(n, p) for n, p in procs if n in (CONTROLLER.executable, SIM.executable)]
+        stop_nodes(stopped)
+        sim_stopped = any(n == SIM.executable for n, _ in stopped)
+        topics = [names.COMMAND] + [names.STATE, names.CLOCK] * sim_stopped
+        keys = [names.recorded_count_key(topic) for topic in topics]
+        recorder = dict(procs)[RECORDER.executable]
+        deadline = time.monotonic() + timeout
+        self.recorder.clear()
+        while time.monotonic() < deadline:
+            self.spin(0.1)
+            if recorder.poll() is not None:
+                raise RunError(f"the recorder ended (exit {recorder.returncode}) before it had "
+                               "taken the last messages")
+            counts = [tuple(values.get(k) for k in keys) for values in self.recorder]
+            if len(counts) >= 3 and counts[-1] == counts[-2] and None not in counts[-1]:
+                return
+        raise RunError(f"the recorder did not settle within {timeout:g} s")

@@ -1,0 +1,72 @@
+"""A recorded run read back from its bag: the mission kept in the bag's custom
+data, the state stream decoded by the contract's one decoder (`ros.convert`), the
+stamp of the first command, and the supervisor's last summary."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import NamedTuple
+
+import yaml
+
+from ..core.config import Mission, mission_from_dict, read_yaml
+from ..core.errors import SlingError
+from ..core.supervision import Sample
+from .bag import MISSION_KEY, TYPESTORE
+
+
+class BagError(SlingError):
+    """A bag that cannot be read as a sling run."""
+
+
+class RecordedRun(NamedTuple):
+    mission: Mission
+    states: list[Sample]  # in stamp order, one per stamp (a re-offered state once)
+    first_command_ns: int | None  # stamp of the earliest command: the state it answers
+    summary: dict | None  # the supervisor's last mission summary
+    bad_states: int  # state messages the contract's decoder refused
+
+
+def read_run(bag: Path) -> RecordedRun:
+    """Read the sling run recorded in the rosbag2 bag directory `bag`.
+
+    Raises
+    ------
+    BagError
+        No bag, a bag without a sling mission, or a file rosbags cannot read.
+    """
+    from rosbags.highlevel import AnyReader
+
+    from ..ros import convert, names
+    state_topic, command_topic, summary_topic = ("/" + t for t in (
+        names.STATE, names.COMMAND, names.SUMMARY))
+    try:
+        with AnyReader([bag], default_typestore=TYPESTORE) as reader:
+            info = yaml.safe_load((bag / "metadata.yaml").read_text())
+            custom = info.get("rosbag2_bagfile_information", {}).get("custom_data") or {}
+            if MISSION_KEY not in custom:
+                raise BagError(f"{bag}: the bag holds no sling mission (custom_data "
+                               f"{MISSION_KEY!r}); was it written by sling_recorder?")
+            mission = mission_from_dict(read_yaml(custom[MISSION_KEY]))
+            wanted = [c for c in reader.connections
+                      if c.topic in (state_topic, command_topic, summary_topic)]
+            states, summary, first_command, bad = {}, None, None, 0
+            for conn, _, raw in reader.messages(connections=wanted):
+                msg = reader.deserialize(raw, conn.msgtype)
+                if conn.topic == summary_topic:
+                    summary = json.loads(msg.data)
+                elif conn.topic == command_topic:
+                    ns = convert.stamp_ns(msg.header.stamp)
+                    first_command = ns if first_command is None else min(first_command, ns)
+                else:
+                    try:
+                        sample = convert.state_from_message(msg)
+                    except convert.MessageError:
+                        bad += 1
+                        continue
+                    states[sample.stamp_ns] = sample
+    except SlingError:
+        raise
+    except Exception as exc:  # rosbags raises its own errors for truncated or foreign files
+        raise BagError(f"{bag}: cannot read the bag: {exc}") from None
+    return RecordedRun(mission, [states[k] for k in sorted(states)], first_command, summary, bad)
