@@ -35,8 +35,11 @@ class ControlNode(Node):
         self.sent = 0  # commands published
         self.cmd_pub = self.create_publisher(JointState, names.COMMAND, qos.STREAM)
         self.phase_pub = self.create_publisher(String, names.PHASE, qos.LATCHED)
-        self.create_subscription(JointState, names.STATE, self.on_state, qos.STREAM)
-        self.create_subscription(String, names.SUPERVISOR_MODE, self.on_mode, qos.LATCHED)
+        # The mode before the state (a hold applies to the state that came with it), both
+        # on the hot path (ros.runner): answering the state is the lockstep's critical path.
+        self.hot_subscriptions = (
+            self.create_subscription(String, names.SUPERVISOR_MODE, self.on_mode, qos.LATCHED),
+            self.create_subscription(JointState, names.STATE, self.on_state, qos.STREAM))
         self.create_service(Trigger, names.START, self.on_start)
         self.announce(WAITING)
 

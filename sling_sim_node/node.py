@@ -50,7 +50,9 @@ class SimNode(Node):
         self.state_pub = self.create_publisher(JointState, names.STATE, qos.STREAM)
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, qos.STREAM)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
-        self.create_subscription(JointState, names.COMMAND, self.on_command, qos.STREAM)
+        commands = self.create_subscription(JointState, names.COMMAND, self.on_command, qos.STREAM)
+        if self.mode != REALTIME:  # lockstep: each command is the critical path (ros.runner)
+            self.hot_subscriptions = (commands,)
         self.last_publish = 0.0
         self.wall0: float | None = None  # realtime: wall time of the first command
         self.create_timer(RESEND_PERIOD, self.resend)

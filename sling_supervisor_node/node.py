@@ -60,8 +60,12 @@ class SupervisorNode(Node):
         self.mode_pub = self.create_publisher(String, names.SUPERVISOR_MODE, qos.LATCHED)
         self.summary_pub = self.create_publisher(String, names.SUMMARY, qos.LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
-        self.create_subscription(JointState, names.STATE, self.on_state, qos.STREAM)
-        self.create_subscription(JointState, names.COMMAND, self.on_command, qos.STREAM)
+        # Commands before states (the first command starts the mission's account,
+        # whichever states came with it), both on the hot path (ros.runner): every
+        # sample of the streams is read, none waits for a full executor turn.
+        self.hot_subscriptions = (
+            self.create_subscription(JointState, names.COMMAND, self.on_command, qos.STREAM),
+            self.create_subscription(JointState, names.STATE, self.on_state, qos.STREAM))
         self.create_subscription(String, names.PHASE, self.on_phase, qos.LATCHED)
         for name, handler in ((names.HOLD, self.on_hold), (names.RESUME, self.on_resume),
                               (names.ABORT, self.on_abort), (names.RESET, self.on_reset)):
@@ -161,8 +165,8 @@ class SupervisorNode(Node):
         elif self.mode != MODE_HOLD:
             self.hold_confirmed = False
         self.check_agreement(t, phase)
-        if phase == COMPLETE:
-            self.finish(OUTCOME_COMPLETE)
+        if phase == COMPLETE and self.monitor.level != PROTECTION_TRIP:
+            self.finish(OUTCOME_COMPLETE)  # a latched trip is never a completed mission
         elif self.controller_phase == ABORTED:
             self.finish(OUTCOME_ABORTED)
 

@@ -112,7 +112,22 @@ def final_spin_accel_bound(r: float, length: float, rate: float) -> float:
 
 
 def mission_from_dict(values: Mapping[str, Any]) -> Mission:
-    """Validate a mapping of schema keys and return the resolved Mission."""
+    """Validate a mapping of schema keys and return the resolved Mission.
+
+    Parameters
+    ----------
+    values : schema key -> value (SI units, angles in radians; null: derived).
+
+    Returns
+    -------
+    Mission
+        Every value checked, every derived (null) value resolved.
+
+    Raises
+    ------
+    ConfigError
+        Naming the key, the value and the allowed range.
+    """
     if not isinstance(values, Mapping):
         raise ConfigError(f"a mission is a mapping of keys to values, not {type(values).__name__}")
     unknown = sorted(set(values) - set(PARAMS))
@@ -209,7 +224,13 @@ def read_yaml(text: str):
 
 
 def load_mission(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Mission:
-    """Read a mission YAML file, apply `overrides` (already parsed values), validate."""
+    """Read a mission YAML file, apply `overrides` (already parsed values), validate.
+
+    Raises
+    ------
+    ConfigError
+        A missing or unreadable file, or a bad value (naming the file and the key).
+    """
     path = Path(path)
     try:
         data = read_yaml(path.read_text())

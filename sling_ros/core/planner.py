@@ -62,7 +62,19 @@ def initial_spin_time(ms: Mission, rigid_inertia: float) -> float:
 
 def control_i_deployment_time(r: float, lf: float, rate: float, phi: float, beta: float,
                               length0: float = 0.0) -> tuple[float, float]:
-    """Eqs. 19, 31, 33 for any deployment angle: (time to the ramp start t_t, deployment time t_d)."""
+    """Eqs. 19, 31, 33 for any deployment angle, from L = length0.
+
+    Parameters
+    ----------
+    r : hub radius (m). lf : final length L_f (m). rate : hub rate (rad/s).
+    phi : deployment angle (rad). beta : fraction of L_f where the ramp starts (0: none).
+    length0 : initial length (m).
+
+    Returns
+    -------
+    (t_t, t_d) : (s, s)
+        Time to the ramp's start (t_d when beta = 0) and the deployment time.
+    """
     t_t = 2.0 * (beta * lf - length0) / (r * rate * math.sin(phi)) if beta > 0 else math.inf
     if beta == 0.0:
         t_d = 2.0 * (lf - length0) / (r * rate * math.sin(phi))
@@ -71,7 +83,8 @@ def control_i_deployment_time(r: float, lf: float, rate: float, phi: float, beta
 
 
 def control_ii_deployment_time(r: float, lf: float, rate0: float, rate1: float, phi: float) -> float:
-    """Eq. 26 (deployment from 0 at rate0 to L_f at rate1); Eq. 28 in the limit rate1 -> rate0."""
+    """Eq. 26: deployment time (s) from L = 0 at hub rate rate0 to L_f = lf (m) at rate1
+    (rad/s), hub radius r (m), angle phi (rad); Eq. 28 in the limit rate1 -> rate0."""
     sn, cs = math.sin(phi), math.cos(phi)
     if math.isclose(rate0, rate1, rel_tol=1e-12):
         return 2.0 * lf / (r * sn * rate1)
@@ -103,7 +116,14 @@ def constrained_control_ii(ms: Mission, alpha: float, rate0: float | None = None
 
 
 def constrained_control_ii_alpha(ms: Mission) -> float:
-    """Shooting: the hub acceleration whose Control II deployment ends at deploy_end_rate."""
+    """Shooting: the hub acceleration (rad/s^2) whose constant-power Control II
+    deployment ends at deploy_end_rate.
+
+    Raises
+    ------
+    InfeasibleError
+        No acceleration does it at this power.
+    """
     w0, w1 = ms.deploy_start_rate, ms.deploy_end_rate
     r, lf, m = ms.hub_radius, ms.final_length, ms.payload_mass
     # No deployment can accelerate the final system faster than the power allows.
@@ -145,7 +165,24 @@ def _check_power_is_absorbed(ms: Mission) -> None:
 
 
 def plan(ms: Mission) -> Plan:
-    """Analytic (or, for constrained Control II, numerically integrated) mission plan."""
+    """The mission's plan: analytic phase times (for constrained Control II,
+    integrated numerically, the acceleration found by shooting).
+
+    Parameters
+    ----------
+    ms : a validated mission.
+
+    Returns
+    -------
+    Plan
+        Phase starts and durations (s), the deployment's hub acceleration and the final
+        spin's (rad/s^2), the Eq. 18 bound (rad/s^2), the nominal tension (N).
+
+    Raises
+    ------
+    InfeasibleError
+        The mission has no plan (e.g. the tether cannot absorb the power, Eq. 38).
+    """
     m, r, lf = ms.payload_mass, ms.hub_radius, ms.final_length
     w0, w1, wf = ms.deploy_start_rate, ms.deploy_end_rate, ms.final_rate
     power, phi = ms.power_limit, ms.deploy_angle

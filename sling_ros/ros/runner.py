@@ -6,11 +6,14 @@ import faulthandler
 import signal
 import sys
 import time
+from contextlib import ExitStack
 from typing import Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 
 from ..core.errors import SlingError
 
@@ -19,13 +22,58 @@ STOP_SETTLE = 0.5  # s for a signal that cut an rclpy call short to show itself
 DUMP_STACKS = signal.SIGUSR1  # `sling run` sends it to a node that ignored SIGINT, then kills it
 
 
+class HotPathExecutor(SingleThreadedExecutor):
+    """A single-threaded executor for a node on the lockstep's critical path.
+
+    rclpy's executor rebuilds its wait set from every entity of the node (services,
+    timers, QoS event handlers: some twenty) for each message it delivers, and
+    that was a third of the lockstep's step. This one waits on the node's `hot`
+    subscriptions alone, with a wait set built once, taking what each holds in
+    order, and hands the rest (timers, services) to the full executor at least
+    every HOUSEKEEPING s. Signals act as with `rclpy.spin`: each wait ends within
+    HOUSEKEEPING, so SIGINT's KeyboardInterrupt and SIGTERM's shutdown are seen.
+    """
+
+    HOUSEKEEPING = 0.01  # s wall
+
+    def __init__(self, hot: tuple[Subscription, ...], *, context=None):
+        super().__init__(context=context)
+        self.hot = tuple(hot)
+
+    def spin(self) -> None:
+        period = round(self.HOUSEKEEPING * 1e9)
+        with ExitStack() as handles:
+            for entity in (self._context, *self.hot):
+                handles.enter_context(entity.handle)
+            wait_set = _rclpy.WaitSet(len(self.hot), 0, 0, 0, 0, 0, self._context.handle)
+            next_housekeeping = time.monotonic()
+            while self._context.ok() and not self._is_shutdown:
+                wait_set.clear_entities()
+                for sub in self.hot:
+                    wait_set.add_subscription(sub.handle)
+                wait_set.wait(period)
+                for sub in self.hot:
+                    while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                        sub.callback(taken[0])
+                if time.monotonic() >= next_housekeeping:
+                    self.spin_once(timeout_sec=0.0)
+                    next_housekeeping = time.monotonic() + self.HOUSEKEEPING
+        if not self._context.ok():
+            raise ExternalShutdownException()
+
+
 def run_node(make: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Make the node and spin it until a signal (exit 0) or a configuration error
+    (exit 2). A node with `hot_subscriptions` (a tuple) spins on a HotPathExecutor."""
     faulthandler.register(DUMP_STACKS, all_threads=True)  # every thread's stack to stderr
     rclpy.init(args=args)
     node = None
     try:
         node = make()
-        rclpy.spin(node)
+        hot = getattr(node, "hot_subscriptions", ())
+        executor = HotPathExecutor(hot) if hot else SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except SlingError as exc:  # configuration rejected at start-up
