@@ -19,10 +19,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from sling_ros.core.phases import prepare
+from sling_ros.core.phases import PhaseSequence, prepare
 from sling_ros.core.summary import jsonable
-from sling_ros.core.supervision import (MeasuredRun, MissionStart, PhaseTracker, TensionLimits,
-                                        TensionMonitor)
+from sling_ros.core.supervision import MeasuredRun, MissionStart, TensionLimits, TensionMonitor
 from sling_ros.core.vocabulary import (ABORTED, COMPLETE, MODE_ABORT, MODE_HOLD, MODE_RUN,
                                        OUTCOME_ABORTED, OUTCOME_COMPLETE, OUTCOME_TRIPPED,
                                        PROTECTION_TRIP, PROTECTION_WARN, WAITING)
@@ -42,7 +41,7 @@ class SupervisorNode(Node):
         self.mission = declare_mission(self)
         self.opts = declare_checked(self, SPEC.params)
         self.setup = prepare(self.mission)
-        self.tracker = PhaseTracker(self.setup)
+        self.tracker = PhaseSequence(self.setup)  # the mission's phases, on measured states
         self.monitor = TensionMonitor(TensionLimits(self.opts["tension_warn"],
                                                     self.opts["tension_trip"],
                                                     self.opts["tension_filter_time"]))
@@ -146,7 +145,7 @@ class SupervisorNode(Node):
             return  # after the end, or a state offered again (lockstep resend)
         self.sim_time = t
         before = self.tracker.phase
-        phase = self.tracker.update(t, state)
+        phase = self.tracker.update(t, state)[0].name
         if phase != before:
             self.event(f"measured phase {phase}")
         self.measured.add(t, state, torque, tension)

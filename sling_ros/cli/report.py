@@ -2,7 +2,7 @@
 paper's figures and a summary (Markdown and JSON), from the bag alone.
 
 The numbers come from the recorded state stream through the same core code the
-supervisor runs live (PhaseTracker, MeasuredRun), so they equal its summary.
+supervisor runs live (PhaseSequence, MeasuredRun), so they equal its summary.
 `--compare` overlays the offline prediction for the recorded mission.
 """
 from __future__ import annotations
@@ -13,11 +13,10 @@ from pathlib import Path
 
 
 from ..core.errors import SlingError
-from ..core.phases import prepare
+from ..core.phases import PhaseSequence, prepare
 from ..core.simulate import simulate
 from ..core.summary import jsonable
-from ..core.supervision import MeasuredRun, MissionStart, PhaseTracker
-from ..core.vocabulary import COMPLETE
+from ..core.supervision import MeasuredRun, MissionStart
 
 
 class ReportError(SlingError):
@@ -40,10 +39,11 @@ def locate(path: Path) -> tuple[Path, Path | None]:
 
 def measure(setup, samples):
     """The supervisor's view of the samples (in mission time), up to the mission's end."""
-    tracker, measured = PhaseTracker(setup), MeasuredRun(setup)
+    tracker, measured = PhaseSequence(setup), MeasuredRun(setup)
     for s in samples:
         measured.add(s.t, s.state, s.torque, s.tension)
-        if tracker.update(s.t, s.state) == COMPLETE:
+        tracker.update(s.t, s.state)
+        if tracker.complete:
             break
     return measured, measured.summary(tracker.transitions)
 

@@ -12,7 +12,6 @@ from .config import Mission
 from .dynamics import SlingState, hub_swing_frequency, hub_torque_for
 from .phases import HubProfile, MissionSetup, PhaseSequence, WinchSchedule, prepare
 from .plant import predict_rate
-from .vocabulary import ABORTED, COMPLETE
 
 # Fraction of a tracking error (hub rate, tether length) removed per control period,
 # on top of the schedule's feedforward. Deadbeat (1) would ring once commands arrive a
@@ -27,8 +26,9 @@ class Command(NamedTuple):
     phi_nominal: float  # the phase's reference tether angle (rad)
 
 
-class MissionController:
-    """The sampled controller: one `command(t, state)` per control period.
+class MissionController(PhaseSequence):
+    """The sampled controller: one `command(t, state)` per control period, along the
+    mission's phase sequence (hold, resume and abort are the sequence's).
 
     Hub: a prescribed rate profile is realised by inverse dynamics over the step
     (the profile's change as feedforward, plus FEEDBACK_GAIN of the rate error);
@@ -43,6 +43,7 @@ class MissionController:
 
     def __init__(self, setup: Mission | MissionSetup):
         setup = prepare(setup)
+        super().__init__(setup)
         self.mission = setup.mission
         self.plan = setup.plan
         self.params = setup.params
@@ -51,47 +52,13 @@ class MissionController:
         self._ideal = dataclasses.replace(self.params, power_limit=math.inf,
                                           torque_limit=math.inf, winch_rate_limit=math.inf)
         self.dt = self.mission.control_period
-        self.sequence = PhaseSequence(setup)
         self._slope_cache: tuple | None = None  # (L, phi, slope) of _slope
-
-    @property
-    def phase(self) -> str:
-        return self.sequence.name
-
-    @property
-    def transitions(self) -> list[tuple[str, float]]:
-        """(phase name, start time s) of every phase entered so far."""
-        return self.sequence.transitions
-
-    @property
-    def complete(self) -> bool:
-        return self.phase == COMPLETE
-
-    @property
-    def held(self) -> bool:
-        return self.sequence.held
-
-    @property
-    def aborted(self) -> bool:
-        return self.phase == ABORTED
-
-    def hold(self, t: float) -> None:
-        """Stop the winch and the hub motor; the schedule's clock stops with them."""
-        self.sequence.hold(t)
-
-    def resume(self, t: float) -> None:
-        """Continue the schedule where the hold stopped it."""
-        self.sequence.resume(t)
-
-    def abort(self, t: float) -> None:
-        """End the mission: winch stopped and hub torque zero from now on."""
-        self.sequence.abort(t)
 
     def command(self, t: float, s: SlingState) -> Command:
         """The command answering state `s` measured at time `t` (s)."""
         if self.held or self.aborted:
             return Command(0.0, 0.0, self.phase, 0.0)
-        ph, tau = self.sequence.update(t, s)
+        ph, tau = self.update(t, s)
         dt, lf, p = self.dt, self.mission.final_length, self.params
         # Winch first: the hub's inverse dynamics depend on the rate it will reel at.
         if isinstance(ph.winch, WinchSchedule):

@@ -297,8 +297,9 @@ def prepare(ms: Mission | MissionSetup) -> MissionSetup:
 
 class PhaseSequence:
     """The phases of a mission in order, each entered when its predecessor's end is
-    reached, with a clock that a hold stops. The controller follows it on the
-    state it answers; the supervisor on the states it measures."""
+    reached, with a clock that a hold stops. The controller is one, on the states
+    it answers; the supervisor tracks one on the states it measures, so both enter
+    each phase on the same sample."""
 
     def __init__(self, setup: MissionSetup):
         self.setup = setup
@@ -309,8 +310,17 @@ class PhaseSequence:
         self.transitions: list[tuple[str, float]] = []  # (phase name, start time)
 
     @property
-    def name(self) -> str:
+    def phase(self) -> str:
+        """The name of the phase in force."""
         return self._phase.name if self._phase else INITIAL_SPIN
+
+    @property
+    def complete(self) -> bool:
+        return self.phase == COMPLETE
+
+    @property
+    def aborted(self) -> bool:
+        return self.phase == ABORTED
 
     @property
     def held(self) -> bool:
@@ -318,7 +328,7 @@ class PhaseSequence:
 
     def hold(self, t: float) -> None:
         """Stop the schedule's clock at `t`."""
-        if self._held_since is None and self.name != ABORTED:
+        if self._held_since is None and not self.aborted:
             self._held_since = t
 
     def resume(self, t: float) -> None:
@@ -329,7 +339,7 @@ class PhaseSequence:
 
     def abort(self, t: float) -> None:
         """End the mission for good."""
-        if self.name != ABORTED:
+        if not self.aborted:
             self._held_since = None
             self._phase = aborted_phase()
             self.transitions.append((ABORTED, t))

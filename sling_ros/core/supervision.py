@@ -1,7 +1,8 @@
 """Supervision from the measured state alone, independent of the controller
-process: the mission phase, filtered tension limits with a latched trip, the
-start of the mission among streamed states, and the mission's energy ledger and
-summary. The supervisor node and `sling report` are thin adapters over this.
+process: filtered tension limits with a latched trip, the start of the mission
+among streamed states, and the mission's energy ledger and summary. (The phase
+is tracked by the mission's own `phases.PhaseSequence` on measured states.) The
+supervisor node and `sling report` are thin adapters over this.
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .dynamics import SlingState, kinetic_energy
-from .phases import MissionSetup, PhaseSequence
+from .phases import MissionSetup
 from .summary import summarize
 from .timebase import nanoseconds
 from .vocabulary import PROTECTION_OK, PROTECTION_TRIP, PROTECTION_WARN
@@ -78,34 +79,6 @@ class MissionStart:
 
     def _shift(self, s: Sample) -> Sample:
         return s._replace(t=s.stamp_ns / 1e9 - self.offset)
-
-
-class PhaseTracker:
-    """The mission phase from measured states: the mission's own phase sequence
-    (`phases.PhaseSequence`), with the end conditions the schedule uses, so both
-    agree on the same samples."""
-
-    def __init__(self, setup: MissionSetup):
-        self.sequence = PhaseSequence(setup)
-
-    @property
-    def phase(self) -> str:
-        return self.sequence.name
-
-    @property
-    def transitions(self) -> list[tuple[str, float]]:
-        return self.sequence.transitions
-
-    def update(self, t: float, s: SlingState) -> str:
-        """The phase at mission time `t` (s) in measured state `s`."""
-        return self.sequence.update(t, s)[0].name
-
-    def hold(self, t: float) -> None:
-        """The mission is held: a timed phase's clock stops, as the controller's does."""
-        self.sequence.hold(t)
-
-    def resume(self, t: float) -> None:
-        self.sequence.resume(t)
 
 
 @dataclass

@@ -84,7 +84,7 @@ def test_a_power_limited_spin_lands_on_its_target_rate():
     ctrl = MissionController(ms)
     ic = prepare(ms).initial
     ctrl.command(ic.time, ic.state)  # enter the schedule
-    ctrl.sequence._advance(ic.time, ic.state._replace(length=20000.0))  # to the final spin
+    ctrl._advance(ic.time, ic.state._replace(length=20000.0))  # to the final spin
     s = SlingState(0.0, 0.05 - 1e-6, 0.0, 0.0, 20000.0, 0.0)
     cmd = ctrl.command(ic.time, s)
     assert cmd.phase == "final_spin" and 0.0 < cmd.torque < 5000.0 / s.theta_dot

@@ -14,8 +14,7 @@ import yaml
 
 from sling_ros.core.config import SCHEMA
 from sling_ros.core.dynamics import SlingState
-from sling_ros.core.phases import End, prepare
-from sling_ros.core.supervision import PhaseTracker
+from sling_ros.core.phases import End, PhaseSequence, prepare
 from sling_ros.nodes import NODES, PLANT
 from tests.conftest import CONFIG, closed_loop, mission
 
@@ -51,7 +50,7 @@ def test_the_compiled_kernel_computes_what_its_python_source_says(name):
 @pytest.mark.parametrize("name", ["paper_fig4", "paper_fig6", "lab_tabletop", "paper_fig5"])
 def test_the_tracker_on_measured_states_enters_each_phase_where_the_controller_did(name):
     run = closed_loop(name)
-    tracker = PhaseTracker(prepare(run.mission))
+    tracker = PhaseSequence(prepare(run.mission))
     s = run.series
     for k in range(len(s["t"])):
         tracker.update(s["t"][k], SlingState(*(s[c][k] for c in (

@@ -6,10 +6,10 @@ import pytest
 
 from sling_ros.core.controller import MissionController
 from sling_ros.core.dynamics import SlingState
-from sling_ros.core.phases import prepare
+from sling_ros.core.phases import PhaseSequence, prepare
 from sling_ros.core.plant import Plant
-from sling_ros.core.supervision import (MeasuredRun, MissionStart, PhaseTracker, Sample,
-                                        TensionLimits, TensionMonitor)
+from sling_ros.core.supervision import (MeasuredRun, MissionStart, Sample, TensionLimits,
+                                        TensionMonitor)
 from sling_ros.core.timebase import nanoseconds, sample_time
 from sling_ros.core.vocabulary import ABORTED, COMPLETE
 from tests.conftest import closed_loop, mission
@@ -20,7 +20,7 @@ def replay(name, **changes):
     run = closed_loop(name, **changes)
     s = run.series
     setup = prepare(run.mission)
-    tracker, measured = PhaseTracker(setup), MeasuredRun(setup)
+    tracker, measured = PhaseSequence(setup), MeasuredRun(setup)
     for k in range(len(s["t"])):
         st = SlingState(*(s[c][k] for c in ("theta", "theta_dot", "phi", "phi_dot", "length",
                                             "length_rate")))
