@@ -10,11 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .core.schema import INF, Param
-from .core.vocabulary import LOCKSTEP, MODE_HOLD, SIM_MODES, TRIP_ACTIONS
+from .core.vocabulary import LOCKSTEP, MODE_HOLD, RUN_MODES, SIM_MODES, TRIP_ACTIONS
 
 PACKAGE = "sling_ros"  # the ament package: executables in lib/sling_ros
 
-# What a node is to the graph: `sling run` starts the nodes of a mode by role.
+# What a node is to the graph (the recorder is left out by `sling run --no-record`).
 PLANT, CONTROL, SUPERVISION, RECORDING = "plant", "control", "supervision", "recording"
 
 
@@ -22,7 +22,8 @@ PLANT, CONTROL, SUPERVISION, RECORDING = "plant", "control", "supervision", "rec
 class NodeSpec:
     executable: str  # console script and package name, installed to lib/sling_ros for `ros2 run`
     name: str  # default node name
-    role: str  # PLANT (replaced by motor drivers), CONTROL, SUPERVISION or RECORDING
+    role: str  # PLANT, CONTROL, SUPERVISION or RECORDING
+    modes: tuple[str, ...]  # the run modes (vocabulary.RUN_MODES) it is started in
     params: tuple[Param, ...]  # node-specific parameters (besides the mission schema)
     summary: str
 
@@ -37,7 +38,7 @@ class NodeSpec:
 
 
 SIM = NodeSpec(
-    "sling_sim_node", "sling_sim", PLANT,
+    "sling_sim_node", "sling_sim", PLANT, SIM_MODES,  # drivers mode: motor drivers are the plant
     (Param("mode", "", "lockstep: advance one control period per answered command; "
            "realtime: paced by the wall clock, commands held as they arrive",
            default=LOCKSTEP, kind=str, choices=SIM_MODES),
@@ -46,11 +47,11 @@ SIM = NodeSpec(
     "the plant: publishes /clock and the sling state, integrates the commands")
 
 CONTROLLER = NodeSpec(
-    "sling_control_node", "sling_control", CONTROL, (),
+    "sling_control_node", "sling_control", CONTROL, RUN_MODES, (),
     "the scheduled scenario's open-loop laws: state in, commands out")
 
 SUPERVISOR = NodeSpec(
-    "sling_supervisor_node", "sling_supervisor", SUPERVISION,
+    "sling_supervisor_node", "sling_supervisor", SUPERVISION, RUN_MODES,
     (Param("tension_warn", "N", "filtered tension at which diagnostics turn WARN",
            default=INF, low=0.0),
      Param("tension_trip", "N", "filtered tension that trips the latched protection",
@@ -66,7 +67,7 @@ SUPERVISOR = NodeSpec(
     "mission phases and tension limits from the measured state")
 
 RECORDER = NodeSpec(
-    "sling_recorder_node", "sling_recorder", RECORDING,
+    "sling_recorder_node", "sling_recorder", RECORDING, RUN_MODES,
     (Param("bag_path", "", "directory of the rosbag2 bag to write (must not exist); empty: "
            "runs/<UTC time>-recording", default="", kind=str),
      Param("storage", "", "rosbag2 storage plugin", default="mcap", kind=str,

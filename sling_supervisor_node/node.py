@@ -209,7 +209,7 @@ class SupervisorNode(Node):
         elif self.monitor.level == PROTECTION_TRIP:
             level, message = DiagnosticStatus.ERROR, f"tension trip latched ({self.mode})"
         elif self.mode == MODE_ABORT:
-            level, message = DiagnosticStatus.ERROR, "aborted"
+            level, message = DiagnosticStatus.ERROR, ABORTED
         elif self.monitor.level == PROTECTION_WARN:
             level, message = DiagnosticStatus.WARN, "tension above the warning threshold"
         elif self.disagreement:

@@ -10,7 +10,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-PHASE_COLOURS = {"initial_spin": "#f2e6d9", "deployment": "#dcebf7", "final_spin": "#e3f2dc"}
+from ..core.vocabulary import DEPLOYMENT, FINAL_SPIN, INITIAL_SPIN  # noqa: E402
+
+PHASE_COLOURS = {INITIAL_SPIN: "#f2e6d9", DEPLOYMENT: "#dcebf7", FINAL_SPIN: "#e3f2dc"}
 
 
 def _time_axis(t: np.ndarray) -> tuple[np.ndarray, str]:

@@ -14,8 +14,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from ..core.errors import SlingError
-from ..core.vocabulary import DRIVERS
-from ..nodes import NODES, PACKAGE, PLANT, RECORDING, SIM, SUPERVISOR, RECORDER, NodeSpec
+from ..nodes import NODES, PACKAGE, RECORDER, RECORDING, SIM, SUPERVISOR, NodeSpec
 from ..ros.runner import DUMP_STACKS
 
 DOMAINS = range(20, 101)  # ROS_DOMAIN_IDs `sling run` picks from when none is given
@@ -74,10 +73,9 @@ def node_environment(domain: int) -> dict[str, str]:
 
 
 def graph(mode: str, record: bool) -> tuple[NodeSpec, ...]:
-    """The nodes a run starts: all but the plant in drivers mode, the recorder if recording."""
+    """The nodes a run in `mode` starts (the recorder only if recording)."""
     return tuple(spec for spec in NODES
-                 if not (mode == DRIVERS and spec.role == PLANT)
-                 and (record or spec.role != RECORDING))
+                 if mode in spec.modes and (record or spec.role != RECORDING))
 
 
 def graph_params(ms, mode: str, real_time_factor: float = 1.0, supervision: dict | None = None,
@@ -88,7 +86,7 @@ def graph_params(ms, mode: str, real_time_factor: float = 1.0, supervision: dict
     from ..ros.params import GraphParams, mission_parameters
     own = {SIM.name: {"mode": mode, "real_time_factor": float(real_time_factor)},
            SUPERVISOR.name: {k: v for k, v in (supervision or {}).items() if v is not None},
-           RECORDER.name: {"bag_path": str(bag or ""), "use_sim_time": mode != DRIVERS}}
+           RECORDER.name: {"bag_path": str(bag or ""), "use_sim_time": mode in SIM.modes}}
     return GraphParams(mission_parameters(ms), {spec.name: own.get(spec.name, {})
                                                 for spec in specs})
 

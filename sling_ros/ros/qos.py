@@ -1,6 +1,5 @@
 """QoS profiles of the interface contract."""
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 # State, commands and /clock: reliable and keep-all, so a reader that falls behind
 # (the supervisor on a loaded machine, the recorder closing a file) slows the
@@ -15,7 +14,6 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
-SENSOR = qos_profile_sensor_data
 
 
 def for_topic(topic: str) -> QoSProfile:

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from sling_ros.core.vocabulary import RUN_MODES
 from sling_ros.nodes import NODES, RECORDER, SIM
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -153,6 +154,7 @@ def _stub_launch(monkeypatch):
     mods["launch.actions"].DeclareLaunchArgument = type("DeclareLaunchArgument", (_Recorded,), {})
     mods["launch.conditions"].IfCondition = type("IfCondition", (_Recorded,), {})
     mods["launch.substitutions"].LaunchConfiguration = _LaunchConfiguration
+    mods["launch.substitutions"].PythonExpression = type("PythonExpression", (_Recorded,), {})
     mods["launch_ros.actions"].Node = type("Node", (_Recorded,), {})
     for name, mod in mods.items():
         monkeypatch.setitem(sys.modules, name, mod)
@@ -171,15 +173,14 @@ def test_installed_launch_file_starts_every_node(built, monkeypatch):
 
     args = {a.args[0]: a.kwargs for a in actions
             if isinstance(a, mods["launch.actions"].DeclareLaunchArgument)}
-    assert set(args) == {"mission", "mode", "sim"}
+    assert set(args) == {"mission", "mode"}
     default_mission = Path(args["mission"]["default_value"])
     assert default_mission == (built.prefix / "share" / PACKAGE / "config" / "ros"
                                / "paper_fig4.params.yaml")
     if (ROOT / "config" / "ros" / "paper_fig4.params.yaml").exists():
         assert default_mission.is_file()
     assert args["mode"]["default_value"] == "lockstep"
-    assert set(args["mode"]["choices"]) == {"lockstep", "realtime"}
-    assert args["sim"]["default_value"] == "true" and set(args["sim"]["choices"]) == {"true", "false"}
+    assert set(args["mode"]["choices"]) == set(RUN_MODES)
 
     nodes = [a.kwargs for a in actions if isinstance(a, mods["launch_ros.actions"].Node)]
     assert [(n["executable"], n["name"]) for n in nodes] == [(s.executable, s.name) for s in NODES]
@@ -190,12 +191,22 @@ def test_installed_launch_file_starts_every_node(built, monkeypatch):
         has_mode = any(p.name == "mode" for p in spec_.params)
         want = [{"mode"}] * has_mode + [{"use_sim_time"}] * (spec_ is RECORDER)
         assert [set(d) for d in rest] == want
-        for overrides in rest:  # each follows its launch argument (use_sim_time: sim)
+        for overrides in rest:  # each follows the mode argument
             ((key, value),) = overrides.items()
-            assert value.name == {"mode": "mode", "use_sim_time": "sim"}[key]
+            if key == "mode":
+                assert value.name == "mode"
+            else:  # use_sim_time: in the modes the simulator runs in
+                assert evaluate(value) == {m: m in SIM.modes for m in RUN_MODES}
     assert sum(1 for n in nodes if any("mode" in d for d in n["parameters"][1:])) == 1
-    # sim:=false leaves out the simulator and nothing else
+    # mode:=drivers leaves out the simulator and nothing else
     conditional = {n["executable"]: n["condition"] for n in nodes if n["condition"] is not None}
     assert list(conditional) == [SIM.executable]
-    (flag,) = conditional[SIM.executable].args
-    assert isinstance(flag, _LaunchConfiguration) and flag.name == "sim"
+    (expression,) = conditional[SIM.executable].args
+    assert evaluate(expression) == {m: m in SIM.modes for m in RUN_MODES}
+
+
+def evaluate(expression) -> dict[str, bool]:
+    """A recorded PythonExpression of the mode argument, evaluated for every mode."""
+    (parts,) = expression.args
+    return {mode: eval("".join(mode if isinstance(p, _LaunchConfiguration) else p  # noqa: S307
+                               for p in parts)) for mode in RUN_MODES}

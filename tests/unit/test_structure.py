@@ -15,6 +15,8 @@ import yaml
 from sling_ros.core.config import SCHEMA
 from sling_ros.core.dynamics import SlingState
 from sling_ros.core.phases import End, PhaseSequence, prepare
+from sling_ros.core.vocabulary import DRIVERS, RUN_MODES
+from sling_ros.launcher.processes import graph
 from sling_ros.nodes import NODES, PLANT
 from tests.conftest import CONFIG, closed_loop, mission
 
@@ -102,7 +104,9 @@ def test_supervision_and_ros_glue_do_not_import_the_offline_simulator():
 def test_every_node_is_a_package_of_its_executables_name():
     assert len({spec.executable for spec in NODES}) == len(NODES)
     assert len({spec.name for spec in NODES}) == len(NODES)
-    assert [spec.role for spec in NODES].count(PLANT) == 1
+    for mode in RUN_MODES:  # one plant in each mode, ours unless drivers are the plant
+        plants = [spec for spec in graph(mode, record=True) if spec.role == PLANT]
+        assert len(plants) == (0 if mode == DRIVERS else 1), mode
     for spec in NODES:
         module, function = spec.entry.split(":")
         assert module == f"{spec.executable}.node"
