@@ -55,7 +55,19 @@ class MissionController(PhaseSequence):
         self._slope_cache: tuple | None = None  # (L, phi, slope) of _slope
 
     def command(self, t: float, s: SlingState) -> Command:
-        """The command answering state `s` measured at time `t` (s)."""
+        """The command answering a state.
+
+        Parameters
+        ----------
+        t : the state's time (s, mission time).
+        s : the measured state.
+
+        Returns
+        -------
+        Command
+            Hub torque (N m), winch rate (m/s), the phase in force and its nominal
+            tether angle (rad). Zero torque and winch rate while held or aborted.
+        """
         if self.held or self.aborted:
             return Command(0.0, 0.0, self.phase, 0.0)
         ph, tau = self.update(t, s)

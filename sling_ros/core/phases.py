@@ -353,8 +353,17 @@ class PhaseSequence:
         self.transitions.append((self._phase.name, t))
 
     def update(self, t: float, s: SlingState) -> tuple[Phase, float]:
-        """The phase in force at (t, s) and the time into it (s), entering the next
-        ones whose predecessors have ended."""
+        """Enter the next phases whose predecessors have ended.
+
+        Parameters
+        ----------
+        t : time (s). s : the state at t.
+
+        Returns
+        -------
+        (Phase, tau)
+            The phase in force and the time into it (s, on the schedule's clock).
+        """
         if self._phase is None:
             self._advance(t, s)
         while self._phase.end.reached(t - self._start, s):

@@ -147,7 +147,8 @@ class MeasuredRun:
     rows: list = field(default_factory=list)
 
     def add(self, t: float, s: SlingState, torque: float, tension: float) -> None:
-        """One sample; `torque` is the one held since the previous sample."""
+        """One sample at time `t` (s): the state, the hub torque held since the previous
+        sample (N m) and the tension (N)."""
         ke = kinetic_energy(self.setup.params, s)
         if self.rows:
             prev_state, prev_input = self.rows[-1][1], self.rows[-1][5]
@@ -157,6 +158,8 @@ class MeasuredRun:
         self.rows.append((t, s, torque, tension, ke, e_in))
 
     def series(self) -> dict[str, np.ndarray]:
+        """The samples as arrays, keyed as `simulate.COLUMNS` (SI units), the ledger's
+        input and braking energies (J) included."""
         t = np.array([r[0] for r in self.rows])
         states = np.array([r[1] for r in self.rows])
         ke = np.array([r[4] for r in self.rows])
