@@ -39,8 +39,8 @@ def print_json(obj) -> None:
     print(json.dumps(jsonable(obj), indent=2))
 
 
-def fmt_time(seconds: float) -> str:
-    if not math.isfinite(seconds):
+def fmt_time(seconds: float | None) -> str:
+    if seconds is None or not math.isfinite(seconds):  # None: a JSON summary's NaN
         return "—"
     return f"{seconds:,.1f} s" + (f" ({seconds / 3600:.2f} h)" if seconds >= 3600 else "")
 
@@ -176,7 +176,7 @@ def plot_mission_for(run: Run, path, title: str) -> None:
 def cmd_run(args) -> int:
     from ..launcher.mission import RunOptions, run_mission  # rclpy only when ROS is asked for
     ms = load(args)
-    opts = RunOptions(
+    opts = RunOptions(  # checks every option: a bad one stops the run before any node starts
         mode=args.mode, real_time_factor=args.real_time_factor, domain=args.domain,
         timeout=args.timeout, startup_timeout=args.startup_timeout,
         supervision={"tension_warn": args.tension_warn, "tension_trip": args.tension_trip,
@@ -292,6 +292,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except SlingError as exc:
+        if getattr(args, "json", False):  # --json: one JSON object on every path
+            print_json({"error": str(exc)})
         print(f"sling {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

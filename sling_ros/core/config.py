@@ -21,16 +21,21 @@ from .errors import ConfigError
 from .schema import INF, REQUIRED, Param, fmt
 from .vocabulary import CONTROL_I_SCENARIOS, DEPLOY_LAWS, DEPLOY_MEASURED, SCENARIOS
 
+CONTROL_PERIOD_MIN = 1e-5  # s (100 kHz): below it a mission is not a control loop
+MAX_STEPS = 1e8  # control periods a planned mission may take (about 20 min offline at 10 us)
+FINITE = {"high_open": True}  # a quantity with no meaning at infinity: .inf is refused
+
 # The schema, in the order a mission file lists it.
 SCHEMA: tuple[Param, ...] = (
     Param("scenario", "", "mission profile of the paper's Table 1", kind=str, choices=SCENARIOS),
-    Param("payload_mass", "kg", "point-mass payload at the tether tip", low=0.0),
-    Param("hub_radius", "m", "hub rim radius r where the tether leaves the hub", low=0.0),
-    Param("hub_inertia", "kg m^2", "hub moment of inertia about its axis", low=0.0),
-    Param("final_length", "m", "tether length L_f at the end of deployment", low=0.0),
-    Param("final_rate", "rad/s", "hub rate at the end of the mission", low=0.0),
+    Param("payload_mass", "kg", "point-mass payload at the tether tip", low=0.0, **FINITE),
+    Param("hub_radius", "m", "hub rim radius r where the tether leaves the hub", low=0.0,
+          **FINITE),
+    Param("hub_inertia", "kg m^2", "hub moment of inertia about its axis", low=0.0, **FINITE),
+    Param("final_length", "m", "tether length L_f at the end of deployment", low=0.0, **FINITE),
+    Param("final_rate", "rad/s", "hub rate at the end of the mission", low=0.0, **FINITE),
     Param("control_period", "s", "period of the controller (and of the simulator's lockstep)",
-          low=0.0),
+          low=CONTROL_PERIOD_MIN, low_open=False, **FINITE),
     Param("power_limit", "W", "motor power limit P; .inf selects the unlimited-power laws",
           default=INF, low=0.0),
     Param("torque_limit", "N m", "hub motor torque limit; .inf is an ideal motor",
@@ -41,10 +46,10 @@ SCHEMA: tuple[Param, ...] = (
           default=INF, low=0.0),
     Param("deploy_start_rate", "rad/s",
           "hub rate at the start of deployment; null: final_rate", default=None, low=0.0,
-          nullable=True),
+          nullable=True, **FINITE),
     Param("deploy_end_rate", "rad/s",
           "hub rate at the end of deployment; null: final_rate for D, deploy_start_rate for A, B",
-          default=None, low=0.0, nullable=True),
+          default=None, low=0.0, nullable=True, **FINITE),
     Param("deploy_angle", "rad", "nominal tether angle during an unlimited-power deployment",
           default=math.pi / 2, low=0.0, high=math.pi / 2),
     Param("beta", "", "fraction of final_length at which the angle ramps to 0 (Eq. 30); "
@@ -52,12 +57,12 @@ SCHEMA: tuple[Param, ...] = (
           high_open=True),
     Param("final_spin_accel", "rad/s^2",
           "hub acceleration in an unlimited-power final spin; null: the Eq. 18 bound",
-          default=None, low=0.0, nullable=True),
+          default=None, low=0.0, nullable=True, **FINITE),
     Param("deploy_law", "", "constrained-power deployment law: Eq. 7 on the measured state, "
           "or L(t) of Eq. 41", default=DEPLOY_MEASURED, kind=str, choices=DEPLOY_LAWS),
     Param("initial_length", "m", "tether length at the start (L = 0 is a singularity of the "
           "tether-angle equation); null: 1e-4 final_length", default=None, low=0.0,
-          nullable=True),
+          nullable=True, **FINITE),
 )
 PARAMS: dict[str, Param] = {p.name: p for p in SCHEMA}
 
@@ -233,11 +238,18 @@ def load_mission(path: str | Path, overrides: Mapping[str, Any] | None = None) -
     """
     path = Path(path)
     try:
-        data = read_yaml(path.read_text())
+        data = read_yaml(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"mission file {str(path)!r} does not exist") from None
+    except IsADirectoryError:
+        raise ConfigError(f"mission file {str(path)!r} is a directory, not a YAML file") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"mission file {str(path)!r} is not UTF-8 text (a binary file?)") from None
+    except OSError as exc:
+        raise ConfigError(f"mission file {str(path)!r} cannot be read: {exc.strerror}") from None
     except yaml.YAMLError as exc:
-        raise ConfigError(f"mission file {str(path)!r} is not valid YAML: {exc}") from None
+        reason = " ".join(str(exc).split())  # one line
+        raise ConfigError(f"mission file {str(path)!r} is not valid YAML: {reason}") from None
     if data is None:
         data = {}
     if not isinstance(data, dict):

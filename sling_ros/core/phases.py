@@ -16,9 +16,11 @@ from dataclasses import dataclass
 from typing import Callable, NamedTuple
 
 from . import laws
-from .config import Mission
+from .config import MAX_STEPS, Mission
 from .dynamics import PlantParams, SlingState, kinetic_energy
+from .errors import ConfigError
 from .planner import Plan, control_i_deployment_time, plan
+from .schema import fmt
 from .vocabulary import (ABORTED, COMPLETE, DEPLOY_SCHEDULED, DEPLOYMENT, FINAL_SPIN,
                          INITIAL_SPIN)
 
@@ -276,10 +278,18 @@ def prepare(ms: Mission | MissionSetup) -> MissionSetup:
     ------
     InfeasibleError
         The plan has no solution for this mission.
+    ConfigError
+        The planned mission would take more than MAX_STEPS control periods.
     """
     if isinstance(ms, MissionSetup):
         return ms
     pl = plan(ms)
+    steps = pl.mission_time / ms.control_period
+    if not steps <= MAX_STEPS:
+        raise ConfigError(
+            f"control_period = {fmt(ms.control_period)}: the planned mission of "
+            f"{pl.mission_time:.6g} s would take {steps:.3g} control periods, more than "
+            f"{MAX_STEPS:g}; raise it to at least {pl.mission_time / MAX_STEPS:.3g} s")
     params = PlantParams.from_mission(ms)
     phases = build_phases(ms, pl)
     l0, w0 = ms.initial_length, ms.deploy_start_rate

@@ -59,8 +59,8 @@ class Param:
         below = value <= self.low if self.low_open else value < self.low
         above = value >= self.high if self.high_open else value > self.high
         if below or above:
-            raise ConfigError(
-                f"{self.name} = {fmt(value)}: outside the allowed range {self.range_text()} {self.unit}")
+            raise ConfigError(f"{self.name} = {fmt(value)}: outside the allowed range "
+                              f"{self.range_text()} {self.unit}".rstrip())
         return value
 
 

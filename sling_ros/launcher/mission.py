@@ -16,11 +16,12 @@ from typing import Callable
 import yaml
 
 from ..core.config import Mission
+from ..core.errors import ConfigError
 from ..core.summary import jsonable
-from ..core.vocabulary import DRIVERS, LOCKSTEP, OUTCOME_COMPLETE
-from ..nodes import NODES, RECORDER
-from .processes import (RunError, dead, graph, graph_params, ros_domain, start_nodes,
-                        stop_nodes)
+from ..core.vocabulary import DRIVERS, LOCKSTEP, OUTCOME_COMPLETE, RUN_MODES
+from ..nodes import NODES, RECORDER, SIM, SUPERVISOR
+from .processes import (DOMAIN_IDS, RunError, dead, graph, graph_params, ros_domain,
+                        start_nodes, stop_nodes)
 from .watcher import GraphWatcher
 
 EXIT_COMPLETE, EXIT_TRIP, EXIT_STARTUP, EXIT_TIMEOUT = 0, 1, 2, 3
@@ -43,6 +44,28 @@ class RunOptions:
     supervision: dict | None = None
     record: bool = True
     runs_dir: Path = Path("runs")
+
+    def __post_init__(self):
+        """Every option checked before any node starts; RunError names the option as
+        `sling run` spells it."""
+        if self.mode not in RUN_MODES:
+            raise RunError(f"--mode {self.mode!r}: must be one of {', '.join(RUN_MODES)}")
+        if self.domain is not None and not (isinstance(self.domain, int)
+                                             and DOMAIN_IDS[0] <= self.domain <= DOMAIN_IDS[-1]):
+            raise RunError(f"--domain {self.domain!r}: a ROS_DOMAIN_ID is a whole number in "
+                           f"[{DOMAIN_IDS[0]}, {DOMAIN_IDS[-1]}]")
+        for option, value in (("--timeout", self.timeout),
+                              ("--startup-timeout", self.startup_timeout)):
+            if not (isinstance(value, (int, float)) and 0.0 < value < math.inf):
+                raise RunError(f"{option} {value!r}: must be a finite number of seconds > 0")
+        given = {"real_time_factor": self.real_time_factor, **(self.supervision or {})}
+        params = {p.name: p for p in (*SIM.params, *SUPERVISOR.params)}
+        for name, value in given.items():
+            if value is not None:
+                try:
+                    params[name].check(value)
+                except ConfigError as exc:
+                    raise RunError(f"--{name.replace('_', '-')}: {exc}") from None
 
 
 def new_run_dir(runs: Path, scenario: str) -> Path:

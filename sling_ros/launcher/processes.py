@@ -17,6 +17,7 @@ from ..core.errors import SlingError
 from ..nodes import NODES, PACKAGE, RECORDER, RECORDING, SIM, SUPERVISOR, NodeSpec
 from ..ros.runner import DUMP_STACKS
 
+DOMAIN_IDS = range(0, 102)  # the ROS_DOMAIN_IDs ROS 2 documents as safe on Linux
 DOMAINS = range(20, 101)  # ROS_DOMAIN_IDs `sling run` picks from when none is given
 STOP_GRACE = 5.0  # s for a node to end on SIGINT before SIGKILL
 STACK_DUMP_WAIT = 0.5  # s for a hung node to write its threads' stacks to its log

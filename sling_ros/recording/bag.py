@@ -88,8 +88,10 @@ class SegmentedBag:
         self._tasks: list[Future] = []  # worker tasks not yet checked for errors
         self._any_handed_over = False
         self._closed = False
-        self._current = self._open(0)
-        self._spare = self._worker.submit(self._open, 1)
+        self._unclosed: list[_Segment] = []  # opened and written to, not yet handed over
+        self._next_index = 0
+        self._current = self._open(self._take_index())
+        self._spare: Future | None = self._worker.submit(self._open, self._take_index())
 
     def add_topic(self, topic: str, msgtype: str, offered_qos: Sequence[Qos] = ()) -> None:
         if topic in self.topics:
@@ -100,21 +102,31 @@ class SegmentedBag:
 
     def write(self, topic: str, timestamp_ns: int, raw: bytes) -> None:
         segment = self._current
+        if topic not in segment.connections:  # added while this segment was the spare
+            self._connect(segment)
+        if not segment.messages:
+            self._unclosed.append(segment)
         segment.writer.write(segment.connections[topic], timestamp_ns, raw)
         segment.messages += 1
         self.counts[topic] += 1
 
     def rotate(self) -> None:
         """Hand the open segment (if it holds anything) to the worker to close; the
-        spare segment takes the next messages at once."""
+        spare segment takes the next messages at once.
+
+        A signal may interrupt this anywhere (the recorder rotates from a timer):
+        each step leaves a state that the next rotation or `close` completes. The
+        spare is taken before the swap, and a segment written to is closed by
+        whichever comes first."""
         self._raise_worker_errors()
         if self._current.messages == 0:
             return
-        spare = self._spare.result()
-        self._hand_over(self._current)  # first: an interruption after it loses nothing
+        if self._spare is None:  # an earlier rotation was interrupted before its new spare
+            self._spare = self._worker.submit(self._open, self._take_index())
+        spare, self._spare = self._spare.result(), None
         self._current = spare
-        self._connect(spare)  # topics added while the spare was opening
-        self._spare = self._worker.submit(self._open, spare.index + 1)
+        self._hand_over_written()
+        self._spare = self._worker.submit(self._open, self._take_index())
 
     def close(self) -> None:
         """Close the open segment and wait for the worker; the bag is complete after.
@@ -123,15 +135,30 @@ class SegmentedBag:
             return
         self._closed = True
         try:
-            if self._current.messages or not self._any_handed_over:  # an empty bag is a bag
+            self._hand_over_written(including=self._current)
+            if not self._any_handed_over:  # an empty bag is a bag
                 self._hand_over(self._current)
-            self._tasks.append(self._worker.submit(self._discard_unused, self._spare))
+            if self._spare is not None:
+                self._tasks.append(self._worker.submit(self._discard_unused, self._spare))
             self._tasks.append(self._worker.submit(self._discard_unused, self._current))
         finally:
             self._worker.shutdown(wait=True)
+        for orphan in self.path.glob(".segment_*"):  # a spare an interrupted rotation dropped
+            shutil.rmtree(orphan, ignore_errors=True)
         self._raise_worker_errors()
 
     # ------------------------------------------------------------------ internals
+    def _take_index(self) -> int:
+        index, self._next_index = self._next_index, self._next_index + 1
+        return index
+
+    def _hand_over_written(self, including: _Segment | None = None) -> None:
+        """Hand over, oldest first, every segment written to but the current one
+        (`including` it too)."""
+        for segment in [s for s in self._unclosed if s is not self._current or s is including]:
+            self._hand_over(segment)
+            self._unclosed.remove(segment)
+
     def _hand_over(self, segment: _Segment) -> None:
         if not segment.handed_over:
             segment.handed_over = self._any_handed_over = True

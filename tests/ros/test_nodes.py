@@ -87,7 +87,7 @@ def test_msg_docs_names_exactly_what_the_nodes_declare(ros, tmp_path):
 
 @pytest.mark.parametrize("changes,words", [
     ({"payload_mass": -1.0}, ["payload_mass", "-1"]),
-    ({"payload_mass": 0.0}, ["payload_mass = 0", "(0, .inf]"]),
+    ({"payload_mass": 0.0}, ["payload_mass = 0", "(0, .inf)"]),
     ({"beta": 1.5}, ["beta", "1.5"]),
     ({"payload_mass": math.nan}, ["payload_mass", "nan"]),
 ])

@@ -86,3 +86,22 @@ def test_shipped_ros_params_files_are_the_missions(path):
     generated = sling("params", "--config", str(mission)).stdout
     shipped = "".join(l for l in path.read_text().splitlines(True) if not l.startswith("#"))
     assert shipped == generated
+
+
+@pytest.mark.parametrize("option,words", [
+    (["--real-time-factor", "0"], "--real-time-factor: real_time_factor = 0"),
+    (["--real-time-factor", "inf"], "--real-time-factor: real_time_factor = .inf"),
+    (["--tension-trip", "-5"], "--tension-trip: tension_trip = -5"),
+    (["--tension-filter-time", "-1"], "--tension-filter-time"),
+    (["--timeout", "nan"], "--timeout nan: must be a finite number of seconds > 0"),
+    (["--startup-timeout", "inf"], "--startup-timeout inf"),
+    (["--domain", "-1"], "--domain -1: a ROS_DOMAIN_ID is a whole number in [0, 101]"),
+    (["--domain", "102"], "--domain 102"),
+])
+def test_run_options_are_refused_before_any_node_starts(tmp_path, option, words):
+    out = sling("run", "--config", str(CONFIG / "lab_tabletop.yaml"), "--runs-dir",
+                str(tmp_path / "runs"), "--json", *option, check=False)
+    assert out.returncode == 2
+    assert words in out.stderr and json.loads(out.stdout) == {"error": out.stderr.split(
+        "error: ", 1)[1].strip()}
+    assert not (tmp_path / "runs").exists()  # nothing was started or recorded

@@ -32,10 +32,19 @@ def test_defaults_are_resolved_from_the_scenario():
 
 
 @pytest.mark.parametrize("key,value,words", [
-    ("payload_mass", 0.0, ["payload_mass", "0", "(0, .inf]"]),
-    ("payload_mass", -3.0, ["payload_mass", "-3", "(0, .inf]"]),
-    ("hub_radius", 0.0, ["hub_radius", "(0, .inf]"]),
-    ("hub_inertia", -1.0, ["hub_inertia", "-1", "(0, .inf]"]),
+    ("payload_mass", 0.0, ["payload_mass", "0", "(0, .inf)"]),
+    ("payload_mass", -3.0, ["payload_mass", "-3", "(0, .inf)"]),
+    ("hub_radius", 0.0, ["hub_radius", "(0, .inf)"]),
+    ("hub_inertia", -1.0, ["hub_inertia", "-1", "(0, .inf)"]),
+    # no physical meaning at infinity (a limit may be infinite: no limit)
+    ("payload_mass", math.inf, ["payload_mass = .inf", "(0, .inf) kg"]),
+    ("hub_inertia", math.inf, ["hub_inertia = .inf", "(0, .inf) kg m^2"]),
+    ("final_length", math.inf, ["final_length = .inf", "(0, .inf) m"]),
+    ("final_rate", math.inf, ["final_rate = .inf"]),
+    ("control_period", math.inf, ["control_period = .inf"]),
+    ("control_period", 1e-300, ["control_period = 1e-300", "[1e-05, .inf) s"]),
+    ("deploy_start_rate", math.inf, ["deploy_start_rate = .inf"]),
+    ("initial_length", math.inf, ["initial_length = .inf"]),
     ("final_length", 400.0, ["final_length", "400", "hub_radius = 500"]),
     ("beta", 1.0, ["beta", "1", "[0, 1)"]),
     ("beta", -0.1, ["beta", "-0.1", "[0, 1)"]),
@@ -62,7 +71,7 @@ def test_unknown_and_missing_keys():
         mission_from_dict({**BASE, "payload_mas": 1.0})
     short = dict(BASE)
     del short["hub_inertia"]
-    with pytest.raises(ConfigError, match=r"missing key 'hub_inertia'.*\(0, \.inf\] kg m\^2"):
+    with pytest.raises(ConfigError, match=r"missing key 'hub_inertia'.*\(0, \.inf\) kg m\^2"):
         mission_from_dict(short)
 
 
@@ -144,3 +153,27 @@ def test_msg_docs_lists_exactly_the_schema():
         p = PARAMS[name]
         assert cells[1] == (p.unit or "—") and cells[3] == p.range_text(), name
         assert cells[4] == p.description, name
+
+
+@pytest.mark.parametrize("content,words", [
+    (b"\x00\x01\xff\xfe binary", "not UTF-8 text"),
+    ("scenario: A\npayload_mass: caf\u00e9\n".encode("latin-1"), "not UTF-8 text"),
+    (None, "is a directory"),
+    (b"scenario: [A\n", "is not valid YAML"),
+])
+def test_unreadable_mission_files_give_one_line_naming_the_file(tmp_path, content, words):
+    path = tmp_path / "mission.yaml"
+    if content is None:
+        path.mkdir()
+    else:
+        path.write_bytes(content)
+    with pytest.raises(ConfigError) as err:
+        load_mission(path)
+    assert words in str(err.value) and str(path) in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_a_mission_of_too_many_control_periods_is_refused_before_it_runs():
+    from sling_ros.core.phases import prepare
+    with pytest.raises(ConfigError, match=r"control_period = 1e-05: .* more than 1e\+08"):
+        prepare(mission_from_dict({**BASE, "control_period": 1e-5}))

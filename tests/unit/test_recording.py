@@ -102,23 +102,43 @@ def test_closed_segments_read_while_the_bag_is_still_open(tmp_path):
     assert [t for _, t, _ in read(tmp_path / "bag")] == [1, 2]
 
 
-def test_an_interrupted_rotation_loses_nothing(tmp_path, monkeypatch):
-    """A SIGINT (KeyboardInterrupt) may land inside `rotate`, from the recorder's timer."""
+class Interrupt:
+    """Raise KeyboardInterrupt (what SIGINT does) at the n-th call of a wrapped method."""
+
+    def __init__(self, monkeypatch, target, name, before: bool):
+        self.original, self.before = getattr(target, name), before
+        self.undo = lambda: monkeypatch.setattr(target, name, self.original)
+        monkeypatch.setattr(target, name, self)
+
+    def __call__(self, *args):
+        self.undo()
+        if self.before:
+            raise KeyboardInterrupt
+        self.original(*args)
+        raise KeyboardInterrupt
+
+
+@pytest.mark.parametrize("where,before", [
+    ("_hand_over_written", True), ("_hand_over_written", False), ("_take_index", True)])
+def test_an_interrupted_rotation_loses_nothing(tmp_path, monkeypatch, where, before):
+    """A SIGINT (KeyboardInterrupt) may land anywhere in `rotate`, from the recorder's
+    timer: before the old segment is handed over, after it, or before the next spare
+    is asked for; and a topic may be added while the spare was opening."""
     bag = new_bag(tmp_path / "bag")
     bag.write(STATE, 1, joint_state(1))
-    bag._spare.result()  # opened (on the worker) before the interruption is staged
-    connect = bag._connect
-
-    def interrupted(segment):
-        monkeypatch.setattr(bag, "_connect", connect)
-        raise KeyboardInterrupt
-    monkeypatch.setattr(bag, "_connect", interrupted)
+    bag._spare.result()  # opened (on the worker) before the next topic is added
+    bag.add_topic("/sling/phase", "std_msgs/msg/String")  # the spare lacks it
+    Interrupt(monkeypatch, bag, where, before)
     with pytest.raises(KeyboardInterrupt):
         bag.rotate()
-    bag.write(STATE, 2, joint_state(2))
+    bag.write("/sling/phase", 2, TYPESTORE.serialize_cdr(STRING("deployment"), "std_msgs/msg/String"))
+    bag.write(STATE, 3, joint_state(3))
+    bag.rotate()  # the next rotation completes the interrupted one
+    bag.write(STATE, 4, joint_state(4))
     bag.close()
     bag.close()  # again: nothing happens
-    assert [t for _, t, _ in check_bag(tmp_path / "bag")] == [1, 2]
+    assert [t for _, t, _ in check_bag(tmp_path / "bag")] == [1, 2, 3, 4]
+    assert not list((tmp_path / "bag").glob(".segment_*"))  # no unfinished segment left
 
 
 def test_a_failed_close_is_raised_at_the_next_rotation(tmp_path, monkeypatch):
