@@ -3,6 +3,7 @@ interface contract in msg_docs, start-up rejection of bad parameters, and the
 simulator's handling of bad commands."""
 from __future__ import annotations
 
+import importlib
 import math
 import os
 import time
@@ -26,8 +27,17 @@ from sling_sim_node.node import SimNode
 from tests.conftest import ROOT, mission
 
 DOCS = ROOT / "msg_docs" / "interfaces.md"
-NODE_CLASSES = {"sling_sim": SimNode, "sling_control": ControlNode,
-                "sling_supervisor": SupervisorNode, "sling_recorder": RecorderNode}
+
+
+def node_class(spec):
+    """The rclpy Node class a node package's `node` module defines (its main runs it)."""
+    module = importlib.import_module(spec.entry.split(":")[0])
+    (cls,) = [c for c in vars(module).values() if isinstance(c, type) and issubclass(c, Node)
+              and c.__module__ == module.__name__]
+    return cls
+
+
+NODE_CLASSES = {spec.name: node_class(spec) for spec in NODES}  # the node list's, every one
 
 
 @pytest.fixture
