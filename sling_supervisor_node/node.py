@@ -45,7 +45,7 @@ class SupervisorNode(Node):
         self.monitor = TensionMonitor(TensionLimits(self.opts["tension_warn"],
                                                     self.opts["tension_trip"],
                                                     self.opts["tension_filter_time"]))
-        self.measured = MeasuredRun(self.setup)
+        self.measured = MeasuredRun(self.setup, keep_all=False)  # constant memory
         self.controller_phase = WAITING
         self.disagree_since: float | None = None
         self.events: list[dict] = []
@@ -144,11 +144,12 @@ class SupervisorNode(Node):
         if self.summary_sent or t <= self.sim_time:
             return  # after the end, or a state offered again (lockstep resend)
         self.sim_time = t
-        before = self.tracker.phase
+        before, entered = self.tracker.phase, len(self.tracker.transitions)
         phase = self.tracker.update(t, state)[0].name
         if phase != before:
             self.event(f"measured phase {phase}")
-        self.measured.add(t, state, torque, tension)
+        self.measured.add(t, state, torque, tension,
+                          pin=len(self.tracker.transitions) != entered)
         level = self.monitor.level
         if self.monitor.update(t, tension) == PROTECTION_TRIP and level != PROTECTION_TRIP:
             self.event(f"tension trip: filtered {self.monitor.filtered:.6g} N >= "
@@ -186,7 +187,7 @@ class SupervisorNode(Node):
     def publish_summary(self, outcome: str) -> dict:
         """The run so far as the sensors saw it (latched: a late reader gets it too)."""
         summary = self.measured.summary(self.tracker.transitions)
-        summary.update(steps=len(self.measured.rows) - 1, events=self.events, outcome=outcome,
+        summary.update(steps=self.measured.samples - 1, events=self.events, outcome=outcome,
                        held=self.hold_confirmed,
                        peak_filtered_tension_N=self.monitor.peak_filtered,
                        tension_warn_N=self.opts["tension_warn"],

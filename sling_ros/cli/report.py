@@ -70,7 +70,7 @@ def report(path: Path, out: Path | None, compare: bool) -> dict:
     run, setup, samples = mission_samples(bag)
     mission, live = run.mission, run.summary
     measured, summary = measure(setup, samples)
-    summary["steps"] = len(measured.rows) - 1  # as the supervisor counts them
+    summary["steps"] = measured.samples - 1  # as the supervisor counts them
     out = out or ((run_dir or bag.parent) / "report")
     out.mkdir(parents=True, exist_ok=True)
     series = measured.series()

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -133,45 +133,69 @@ class TensionMonitor:
         self.tripped_at = None
 
 
-@dataclass
 class MeasuredRun:
-    """The run as the sensors saw it: a time series and the energy ledger.
+    """The run as the sensors saw it: the energy ledger, and the samples a summary
+    needs.
 
     A held hub torque does exactly tau * (theta_1 - theta_0) of work over a step,
     so the motor's input is exact from measured angles; the tether's braking
     work closes the ledger, E_brake = E_in - KE, with the first sample's KE booked
     as input (the rigid spin-up before the run, as the offline run books it).
+
+    With `keep_all` (the report, which draws the series) every sample is kept.
+    Without it (the supervisor, whose runs may last days) memory stays constant:
+    only the samples a summary reads are kept, the first, those `pin`ned (where a
+    phase began), the tension peak and the last, so `summary` is the same as with
+    every sample.
     """
 
-    setup: MissionSetup
-    rows: list = field(default_factory=list)
+    def __init__(self, setup: MissionSetup, keep_all: bool = True):
+        self.setup = setup
+        self.keep_all = keep_all
+        self.samples = 0  # taken so far
+        self._kept: list[tuple] = []  # (t, state, torque, tension, KE, E_in)
+        self._last: tuple | None = None
+        self._peak: tuple | None = None
 
-    def add(self, t: float, s: SlingState, torque: float, tension: float) -> None:
+    @property
+    def first(self) -> tuple | None:
+        """The first sample, (t, state, torque, tension, KE, E_in), or None."""
+        return self._kept[0] if self._kept else None
+
+    def add(self, t: float, s: SlingState, torque: float, tension: float,
+            pin: bool = False) -> None:
         """One sample at time `t` (s): the state, the hub torque held since the previous
-        sample (N m) and the tension (N)."""
+        sample (N m) and the tension (N); `pin` keeps it (a phase began here)."""
         ke = kinetic_energy(self.setup.params, s)
-        if self.rows:
-            prev_state, prev_input = self.rows[-1][1], self.rows[-1][5]
-            e_in = prev_input + torque * (s.theta - prev_state.theta)
-        else:
-            e_in = ke
-        self.rows.append((t, s, torque, tension, ke, e_in))
+        last = self._last
+        e_in = ke if last is None else last[5] + torque * (s.theta - last[1].theta)
+        row = (t, s, torque, tension, ke, e_in)
+        if self.keep_all or pin or last is None:
+            self._kept.append(row)
+        if self._peak is None or tension > self._peak[3]:
+            self._peak = row
+        self._last = row
+        self.samples += 1
 
     def series(self) -> dict[str, np.ndarray]:
-        """The samples as arrays, keyed as `simulate.COLUMNS` (SI units), the ledger's
-        input and braking energies (J) included."""
-        t = np.array([r[0] for r in self.rows])
-        states = np.array([r[1] for r in self.rows])
-        ke = np.array([r[4] for r in self.rows])
-        e_in = np.array([r[5] for r in self.rows])
+        """The kept samples as arrays, keyed as `simulate.COLUMNS` (SI units), the
+        ledger's input and braking energies (J) included."""
+        rows = self._kept
+        if not self.keep_all:
+            rows = sorted({id(r): r for r in (*rows, self._peak, self._last)}.values(),
+                          key=lambda r: r[0])
+        t = np.array([r[0] for r in rows])
+        states = np.array([r[1] for r in rows])
+        ke = np.array([r[4] for r in rows])
+        e_in = np.array([r[5] for r in rows])
+        torque = np.array([r[2] for r in rows])
         return {"t": t, "theta": states[:, 0], "theta_dot": states[:, 1], "phi": states[:, 2],
                 "phi_dot": states[:, 3], "length": states[:, 4], "length_rate": states[:, 5],
-                "torque": np.array([r[2] for r in self.rows]),
-                "power": np.array([r[2] for r in self.rows]) * states[:, 1],
-                "tension": np.array([r[3] for r in self.rows]),
-                "kinetic_energy": ke, "input_energy": e_in,
-                "braking_energy": e_in - ke}
+                "torque": torque, "power": torque * states[:, 1],
+                "tension": np.array([r[3] for r in rows]),
+                "kinetic_energy": ke, "input_energy": e_in, "braking_energy": e_in - ke}
 
     def summary(self, transitions: list[tuple[str, float]]) -> dict:
-        """`summary.summarize` of the measured series."""
+        """`summary.summarize` of the measured run; each transition must fall on a
+        sample that was pinned (or, with keep_all, on any sample)."""
         return summarize(self.setup, self.series(), transitions)

@@ -374,9 +374,9 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
     try:
         spin_until(ex, lambda: op.triggers[names.START].service_is_ready()
                    and sup.start.waiting > 30)  # states have streamed for a while
-        assert not sup.measured.rows
+        assert not sup.measured.samples
         assert op.call(ex, names.START).success
-        spin_until(ex, lambda: len(drivers.commands) > 50 and len(sup.measured.rows) > 50)
+        spin_until(ex, lambda: len(drivers.commands) > 50 and sup.measured.samples > 50)
     finally:
         for n in (drivers, ctrl, sup, rec, op):
             n.destroy_node()  # the recorder closes its bag
@@ -385,13 +385,12 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
     assert ctrl.controller.transitions[0][1] == pytest.approx(start, abs=1e-6)  # stamps
     # the supervisor's and the report's account: mission time from the answered state
     t0 = prepare(ms).initial.time
-    assert sup.measured.rows[0][0] == pytest.approx(t0, abs=1e-6)
+    assert sup.measured.first[0] == pytest.approx(t0, abs=1e-6)
     assert sup.tracker.transitions[0][1] == pytest.approx(t0, abs=1e-6)
-    assert [row[0] for row in sup.measured.rows[:3]] == pytest.approx(
-        [t0, t0 + drivers.dt, t0 + 2 * drivers.dt], abs=1e-6)
+    assert sup.sim_time == pytest.approx(t0 + (sup.measured.samples - 1) * drivers.dt, abs=1e-6)
     _, _, samples = mission_samples(tmp_path / "bag")
-    assert [s.t for s in samples[:len(sup.measured.rows)]] == pytest.approx(
-        [row[0] for row in sup.measured.rows], abs=1e-9)
+    assert samples[0].t == sup.measured.first[0]  # the report starts where the supervisor did
+    assert len(samples) >= sup.measured.samples
 
 
 def test_an_error_counts_as_a_signal_stop_only_when_rclpy_is_shutting_down(ros):

@@ -15,18 +15,30 @@ from sling_ros.core.vocabulary import ABORTED, COMPLETE
 from tests.conftest import closed_loop, mission
 
 
-def replay(name, **changes):
+def replay(name, keep_all=True, **changes):
     """Feed an offline run's samples to the supervision objects, as the node will."""
     run = closed_loop(name, **changes)
     s = run.series
     setup = prepare(run.mission)
-    tracker, measured = PhaseSequence(setup), MeasuredRun(setup)
+    tracker, measured = PhaseSequence(setup), MeasuredRun(setup, keep_all=keep_all)
     for k in range(len(s["t"])):
         st = SlingState(*(s[c][k] for c in ("theta", "theta_dot", "phi", "phi_dot", "length",
                                             "length_rate")))
+        entered = len(tracker.transitions)
         tracker.update(s["t"][k], st)
-        measured.add(s["t"][k], st, s["torque"][k], s["tension"][k])
+        measured.add(s["t"][k], st, s["torque"][k], s["tension"][k],
+                     pin=len(tracker.transitions) != entered)
     return run, tracker, measured
+
+
+@pytest.mark.parametrize("name", ["paper_fig4", "paper_fig5", "paper_fig6", "lab_tabletop"])
+def test_the_supervisors_constant_memory_ledger_summarises_exactly_as_every_sample(name):
+    run, tracker, everything = replay(name)
+    _, _, constant = replay(name, keep_all=False)
+    assert constant.summary(tracker.transitions) == everything.summary(tracker.transitions)
+    assert constant.samples == everything.samples == len(run.series["t"])
+    kept = len(constant.series()["t"])
+    assert kept <= len(tracker.transitions) + 2  # the first, the pinned, the peak, the last
 
 
 @pytest.mark.parametrize("name", ["paper_fig4", "paper_fig6", "lab_tabletop"])
