@@ -10,8 +10,16 @@ import os
 import time
 from collections import deque
 
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import ReliabilityPolicy
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
 from ..core.vocabulary import OUTCOME_TRIPPED, WAITING
 from ..nodes import CONTROLLER, RECORDER, SIM, SUPERVISOR
+from ..ros import names, qos
 from .processes import Procs, RunError, stop_nodes
 
 REPORTS_KEPT = 10  # the recorder's last diagnostics reports
@@ -26,13 +34,6 @@ class GraphWatcher:
     """
 
     def __init__(self, domain: int, name: str = "sling_run"):
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
-        from std_msgs.msg import String
-        from std_srvs.srv import Trigger
-
-        from ..ros import names, qos
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # read when the context starts
         self.domain = domain
         self.context = rclpy.Context()
@@ -50,12 +51,10 @@ class GraphWatcher:
         node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self._on_diagnostics,
                                  qos.DIAGNOSTICS)
         self._start = node.create_client(Trigger, names.START)
-        self._trigger = Trigger
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(node)
 
     def close(self) -> None:
-        import rclpy
         self._executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
@@ -68,7 +67,6 @@ class GraphWatcher:
         self.summary = json.loads(msg.data)
 
     def _on_diagnostics(self, msg) -> None:
-        from ..ros import names
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
             if status.name.endswith(SUPERVISOR.name):
@@ -91,9 +89,6 @@ class GraphWatcher:
         by node name, as a shared domain (drivers mode) may hold other nodes' endpoints
         too; the plant is the simulator or, in drivers mode, any other node, which must
         publish the state reliably (the contract's QoS) for our subscriptions to match."""
-        from rclpy.qos import ReliabilityPolicy
-
-        from ..ros import names
         node = self.node
         state, command = (node.resolve_topic_name(t) for t in (names.STATE, names.COMMAND))
         pubs = {t: node.get_publishers_info_by_topic(t) for t in (state, command)}
@@ -128,7 +123,7 @@ class GraphWatcher:
 
     def start_mission(self, timeout: float = 10.0) -> bool:
         """Call the controller's start service; whether it accepted."""
-        future = self._start.call_async(self._trigger.Request())
+        future = self._start.call_async(Trigger.Request())
         self._executor.spin_until_future_complete(future, timeout_sec=timeout)
         return future.done() and future.result().success
 
@@ -136,7 +131,6 @@ class GraphWatcher:
         """Stop the controller and the simulator, then wait until the recorder's counts
         of their topics stay put over two reports: it has taken every message they
         sent. (Motor drivers go on publishing states; only the commands end.)"""
-        from ..ros import names
         stopped = [(n, p) for n, p in procs if n in (CONTROLLER.executable, SIM.executable)]
         stop_nodes(stopped)
         sim_stopped = any(n == SIM.executable for n, _ in stopped)
