@@ -1,7 +1,7 @@
 """sling_control_node: one command per state message, from the core's
 MissionController; announces phase changes; obeys the supervisor's mode
-(hold: winch stopped and hub torque zero, the schedule's clock stopped; abort:
-the same, for good). Works with the simulator or with real drivers alike: time
+(hold: the safe hold, winch stopped and hub rate held, the schedule's clock
+stopped; abort: the same, for good). Works with the simulator or with real drivers alike: time
 is the state's stamp, the command answers it with the same stamp.
 """
 from __future__ import annotations

@@ -156,10 +156,9 @@ class SupervisorNode(Node):
                        f"{self.opts['tension_trip']:.6g} N")
             self.set_mode(self.opts["trip_action"], "tension trip")
             self.publish_summary(OUTCOME_TRIPPED)
-        if self.mode == MODE_HOLD and not self.hold_confirmed and torque == 0.0 \
-                and state.length_rate == 0.0:
+        if self.mode == MODE_HOLD and not self.hold_confirmed and state.length_rate == 0.0:
             self.hold_confirmed = True  # the measured state shows the hold took effect
-            self.event("sling held: winch stopped, hub torque zero")
+            self.event(f"sling held: winch stopped, hub at {state.theta_dot:.6g} rad/s")
             if self.monitor.level == PROTECTION_TRIP:
                 self.publish_summary(OUTCOME_TRIPPED)
         elif self.mode != MODE_HOLD:

@@ -53,6 +53,7 @@ class MissionController(PhaseSequence):
                                           torque_limit=math.inf, winch_rate_limit=math.inf)
         self.dt = self.mission.control_period
         self._slope_cache: tuple | None = None  # (L, phi, slope) of _slope
+        self._held_rate: float | None = None  # the hub rate the safe hold keeps (rad/s)
 
     def command(self, t: float, s: SlingState) -> Command:
         """The command answering a state.
@@ -66,10 +67,11 @@ class MissionController(PhaseSequence):
         -------
         Command
             Hub torque (N m), winch rate (m/s), the phase in force and its nominal
-            tether angle (rad). Zero torque and winch rate while held or aborted.
+            tether angle (rad). Held or aborted: the safe hold (`safe_hold`).
         """
         if self.held or self.aborted:
-            return Command(0.0, 0.0, self.phase, 0.0)
+            return self.safe_hold(s)
+        self._held_rate = None
         ph, tau = self.update(t, s)
         dt, lf, p = self.dt, self.mission.final_length, self.params
         # Winch first: the hub's inverse dynamics depend on the rate it will reel at.
@@ -91,6 +93,16 @@ class MissionController(PhaseSequence):
             if self._may_pass(s, torque, ph.hub.cap):  # land on the cap instead of passing it
                 torque = min(torque, self._torque_reaching(s, u, ph.hub.cap))
         return Command(torque, u, ph.name, ph.nominal_angle(tau, s))
+
+    def safe_hold(self, s: SlingState) -> Command:
+        """The safe hold: the winch commanded to a stop (the winch reaches it within its
+        acceleration limit) and the hub held at the rate it had when the hold began,
+        through the inverse dynamics over a period (the motor's torque and power
+        limits bound what it gets). Zero torque instead would let the tether drag a
+        light hub down: on the tabletop rig, from 4.3 to 0.07 rad/s in 0.07 s."""
+        if self._held_rate is None:
+            self._held_rate = s.theta_dot
+        return Command(self._torque_reaching(s, 0.0, self._held_rate), 0.0, self.phase, 0.0)
 
     def _torque_reaching(self, s: SlingState, winch_rate: float, target_rate: float) -> float:
         """Inverse dynamics over one control period: the held torque after which the

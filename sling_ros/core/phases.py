@@ -240,7 +240,7 @@ def hold_phase(ms: Mission, length: float) -> Phase:
 
 
 def aborted_phase() -> Phase:
-    """After an abort: winch stopped and hub torque zero, for good."""
+    """After an abort: the controller's safe hold, for good."""
     return Phase(ABORTED, HubPower(0.0), _hold(0.0), NEVER, _zero)
 
 
@@ -337,7 +337,7 @@ class PhaseSequence:
         return self._held_since is not None
 
     def hold(self, t: float) -> None:
-        """Stop the schedule's clock at `t`."""
+        """Stop the schedule's clock at `t` (the controller holds the sling safely)."""
         if self._held_since is None and not self.aborted:
             self._held_since = t
 

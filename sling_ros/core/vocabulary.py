@@ -5,7 +5,7 @@ ROS glue, CLI) and every message that carries one of them uses these constants."
 # Mission phases, in order; `COMPLETE` holds the final rate and length after the last.
 INITIAL_SPIN, DEPLOYMENT, FINAL_SPIN = "initial_spin", "deployment", "final_spin"
 COMPLETE = "complete"
-ABORTED = "aborted"  # after an abort: winch stopped, hub torque zero, for good
+ABORTED = "aborted"  # after an abort: the safe hold, for good
 WAITING = "waiting"  # the controller's phase before the mission is started
 PHASES = (INITIAL_SPIN, DEPLOYMENT, FINAL_SPIN, COMPLETE)  # index = the series' "phase" column
 

@@ -212,9 +212,10 @@ def test_hold_resume_abort_through_the_services(ros):
         assert op.call(ex, names.HOLD).success
         spin_until(ex, lambda: sup.hold_confirmed)
         spin_until(ex, lambda: sim.plant.state.length_rate == 0.0)  # the reel has braked
-        k, length = sim.k, sim.plant.state.length
-        spin_until(ex, lambda: sim.k > k + 20)  # lockstep goes on, the sling stays held
-        assert sim.plant.state.length == length and sim.plant.measure().torque == 0.0
+        k, length, rate = sim.k, sim.plant.state.length, sim.plant.state.theta_dot
+        spin_until(ex, lambda: sim.k > k + 20)  # lockstep goes on, the sling stays held:
+        assert sim.plant.state.length == length  # the winch stopped, the hub still turning
+        assert sim.plant.state.theta_dot == pytest.approx(rate, rel=1e-3) and rate > 2.9
         spin_until(ex, lambda: supervisor_status(op) is not None
                    and supervisor_status(op).message == "held")
         assert supervisor_status(op).level == DiagnosticStatus.WARN
@@ -227,7 +228,8 @@ def test_hold_resume_abort_through_the_services(ros):
         spin_until(ex, lambda: sim.plant.state.length_rate == 0.0)  # the reel has braked
         k, state = sim.k, sim.plant.state
         spin_until(ex, lambda: sim.k > k + 5)
-        assert sim.plant.state.length == state.length and sim.plant.measure().torque == 0.0
+        assert sim.plant.state.length == state.length
+        assert sim.plant.state.theta_dot == pytest.approx(state.theta_dot, rel=1e-3)
     finally:
         for n in (sim, ctrl, sup, op):
             n.destroy_node()

@@ -110,7 +110,7 @@ def test_a_tension_trip_holds_or_aborts_and_every_process_exits_cleanly(action):
     assert any(e.startswith("tension trip") for e in events)
     if action == "hold":
         assert result["outcome"] == "tripped" and result["held"]
-        assert "sling held: winch stopped, hub torque zero" in events
+        assert any(e.startswith("sling held: winch stopped, hub at ") for e in events)
     else:
         assert result["outcome"] == "aborted"
         assert "mode abort: tension trip" in events
@@ -244,4 +244,4 @@ def test_the_readme_trip_example_prints_its_table_and_exits_1(tmp_path):
     assert out.returncode == 1, out.stderr
     assert "outcome tripped" in out.stdout and "Traceback" not in out.stderr
     assert "final_spin" in out.stdout and "(NOT COMPLETED)" in out.stdout
-    assert "sling held: winch stopped, hub torque zero" in out.stdout
+    assert "sling held: winch stopped, hub at " in out.stdout

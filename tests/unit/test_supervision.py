@@ -79,24 +79,28 @@ def test_tension_monitor_filters_and_latches():
         TensionLimits(trip=math.nan)
 
 
+HELD_RATE_TOL = 1e-3  # relative; measured at most 1.1e-4 (Fig. 4: the swing as the reel stops)
+
+
 def test_hold_resume_continues_the_schedule_and_abort_stops():
     ms = mission("paper_fig4")
     setup = prepare(ms)
     ic = setup.initial
     plant, ctrl = Plant(setup.params, ic.state, ic.input_energy), MissionController(setup)
     dt, k = ms.control_period, 0
-    length_before = None
+    length_before = rate_before = None
     while True:
         t = sample_time(ic.time, k, dt)
         if k == 500:
             ctrl.hold(t)
-            length_before = plant.state.length
+            length_before, rate_before = plant.state.length, plant.state.theta_dot
         if k == 800:
             assert plant.state.length == length_before  # winch stopped
             ctrl.resume(t)
         cmd = ctrl.command(t, plant.state)
-        if 500 <= k < 800:
-            assert (cmd.torque, cmd.winch_rate) == (0.0, 0.0) and cmd.phase == "deployment"
+        if 500 <= k < 800:  # the safe hold: winch stopped, the hub rate held
+            assert cmd.winch_rate == 0.0 and cmd.phase == "deployment"
+            assert plant.state.theta_dot == pytest.approx(rate_before, rel=HELD_RATE_TOL)
         if ctrl.complete:
             break
         plant.step(dt, cmd.torque, cmd.winch_rate)
@@ -104,8 +108,33 @@ def test_hold_resume_continues_the_schedule_and_abort_stops():
     deployment = dict(ctrl.transitions)
     assert deployment[COMPLETE] - deployment["deployment"] == pytest.approx(1966.0 + 300.0)
     ctrl.abort(t)
-    cmd = ctrl.command(t + dt, plant.state)
-    assert ctrl.aborted and cmd.phase == ABORTED and (cmd.torque, cmd.winch_rate) == (0.0, 0.0)
+    rate = plant.state.theta_dot
+    for j in range(1, 200):  # the same safe hold, for good
+        cmd = ctrl.command(t + j * dt, plant.state)
+        assert ctrl.aborted and cmd.phase == ABORTED and cmd.winch_rate == 0.0
+        plant.step(dt, cmd.torque, cmd.winch_rate)
+        assert plant.state.theta_dot == pytest.approx(rate, rel=HELD_RATE_TOL)
+
+
+@pytest.mark.parametrize("name,k_hold", [("lab_tabletop", 400), ("paper_fig6", 3000)])
+def test_the_safe_hold_keeps_the_hub_turning_on_a_light_hub_and_at_constant_power(name, k_hold):
+    """Zero torque let the tether drag the tabletop hub from 4.3 to 0.07 rad/s in
+    0.07 s; the safe hold keeps the rate the hold began at (Fig. 6: within the
+    5 kW power limit, which the plant applies)."""
+    setup = prepare(mission(name))
+    ic, dt = setup.initial, setup.mission.control_period
+    plant, ctrl = Plant(setup.params, ic.state, ic.input_energy), MissionController(setup)
+    for k in range(k_hold + 300):
+        t = sample_time(ic.time, k, dt)
+        if k == k_hold:
+            ctrl.hold(t)
+            rate = plant.state.theta_dot
+        cmd = ctrl.command(t, plant.state)
+        applied = plant.step(dt, cmd.torque, cmd.winch_rate)
+        if k >= k_hold:
+            assert plant.state.theta_dot == pytest.approx(rate, rel=HELD_RATE_TOL)
+            assert abs(applied.torque * plant.state.theta_dot) <= setup.params.power_limit * 1.01
+    assert plant.state.length_rate == 0.0
 
 
 def test_the_mission_starts_at_the_first_answered_state_on_any_clock():
