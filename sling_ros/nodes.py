@@ -43,7 +43,10 @@ SIM = NodeSpec(
            "realtime: paced by the wall clock, commands held as they arrive",
            default=LOCKSTEP, kind=str, choices=SIM_MODES),
      Param("real_time_factor", "", "sim seconds per wall second in realtime mode",
-           default=1.0, low=0.0, high=1e6)),
+           default=1.0, low=0.0, high=1e6),
+     Param("command_timeout", "s", "realtime: wall time without a valid command answering a "
+           "current state after which the simulator holds the sling safely itself; null: 3 "
+           "control periods", default=None, low=0.0, high_open=True, nullable=True)),
     "the plant: publishes /clock and the sling state, integrates the commands")
 
 CONTROLLER = NodeSpec(

@@ -5,19 +5,24 @@ topics (msg_docs/interfaces.md).
 lockstep: the state of step k waits for the command that answers it (header
 stamp = the state's stamp); only then is the plant advanced one control period.
 realtime: from the first command on, the plant advances with the wall clock x
-real_time_factor, holding the latest command, as hardware does.
+real_time_factor, holding the latest command, as hardware does. A command counts
+only if it answers one of the states of the last `command_timeout`; when none
+has come for that long the simulator holds the sling itself (the core's
+SafeHold: winch stopped, hub rate held), as drives must, until one does.
 """
 from __future__ import annotations
 
 import math
 import sys
 import time
+from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from sling_ros.core.controller import SafeHold
 from sling_ros.core.errors import CommandError
 from sling_ros.core.phases import prepare
 from sling_ros.core.plant import Plant
@@ -45,6 +50,13 @@ class SimNode(Node):
         self.plant = Plant(setup.params, ic.state, ic.input_energy)
         self.t0, self.dt, self.k = ic.time, self.mission.control_period, 0
         self.command = (0.0, 0.0)  # held in realtime mode
+        # realtime command watchdog (wall time): the simulator's own safe hold
+        self.command_timeout = opts["command_timeout"] or 3.0 * self.dt / self.rtf
+        self.current = deque(maxlen=math.ceil(self.command_timeout * self.rtf / self.dt) + 1)
+        self.last_command_wall = 0.0
+        self.safe_hold = SafeHold(setup)
+        self.holding = False  # the watchdog fired: the simulator holds the sling itself
+        self.watchdog_events = self.stale = 0
         self.rejected = self.clamped = self.published = 0
         self.last_problem = ""
         self.state_pub = self.create_publisher(JointState, names.STATE, qos.STREAM)
@@ -69,6 +81,7 @@ class SimNode(Node):
         t = self.now
         self.clock_pub.publish(Clock(clock=convert.stamp(t)))
         self.state_pub.publish(convert.state_message(t, self.plant.measure()))
+        self.current.append(nanoseconds(t))
         self.published += 1
         self.last_publish = time.monotonic()
 
@@ -96,13 +109,22 @@ class SimNode(Node):
             self.get_logger().error(f"rejected: {exc}", throttle_duration_sec=1.0)
             return
         if self.mode == REALTIME:
-            if math.isfinite(torque) and math.isfinite(rate):
-                self.command = (torque, rate)
-                if self.wall0 is None:
-                    self.wall0 = time.monotonic()
-            else:
+            if not (math.isfinite(torque) and math.isfinite(rate)):
                 self.rejected += 1
                 self.last_problem = f"non-finite command ({torque!r}, {rate!r}) ignored"
+            elif stamp_ns not in self.current:
+                self.stale += 1
+                self.last_problem = (f"command answering a state of {stamp_ns / 1e9:.9f} s ignored: "
+                                     f"not one of the last {self.command_timeout:g} s")
+            else:
+                self.command = (torque, rate)
+                self.last_command_wall = time.monotonic()
+                if self.wall0 is None:
+                    self.wall0 = self.last_command_wall
+                if self.holding:  # commands again: the hold is over
+                    self.holding = False
+                    self.safe_hold.release()
+                    self.get_logger().warn("commands again: the safe hold is over")
             return
         if stamp_ns != nanoseconds(self.now):
             return  # answers an earlier state (a resend): already integrated
@@ -117,9 +139,16 @@ class SimNode(Node):
     def pace(self) -> None:
         if self.wall0 is None:
             return
-        due = int((time.monotonic() - self.wall0) * self.rtf / self.dt)
+        now = time.monotonic()
+        due = int((now - self.wall0) * self.rtf / self.dt)
+        if now - self.last_command_wall > self.command_timeout and not self.holding:
+            self.holding = True
+            self.watchdog_events += 1
+            self.get_logger().error(f"no valid command for {self.command_timeout:g} s: "
+                                    "holding the sling safely")
         for _ in range(min(due - self.k, MAX_STEPS_PER_TICK)):
-            if not self.step(*self.command):
+            command = self.safe_hold.command(self.plant.state) if self.holding else self.command
+            if not self.step(*command):
                 self.command = (0.0, 0.0)
                 continue
             self.publish()
@@ -127,9 +156,13 @@ class SimNode(Node):
     def report(self) -> None:
         level = DiagnosticStatus.OK
         message = f"{self.mode}, t = {self.now:.3f} s"
-        if self.rejected or self.clamped:
+        if self.rejected or self.clamped or self.stale:
             level = DiagnosticStatus.WARN
             message += f"; {self.last_problem}"
+        if self.holding:
+            level = DiagnosticStatus.ERROR
+            message += (f"; no valid command for {self.command_timeout:g} s: holding the sling "
+                        f"(winch stopped, hub at {self.safe_hold.rate} rad/s)")
         if self.wall0 is not None:
             lag = (time.monotonic() - self.wall0) * self.rtf - self.now
             if lag > 10 * self.dt:
@@ -139,8 +172,8 @@ class SimNode(Node):
         array.header.stamp = convert.stamp(self.now)
         array.status = [convert.status(self.get_name(), level, message, {
             "sim_time_s": f"{self.now:.9f}", "steps": self.k, "published_states": self.published,
-            "rejected_commands": self.rejected,
-            "clamped_commands": self.clamped})]
+            "rejected_commands": self.rejected, "stale_commands": self.stale,
+            "clamped_commands": self.clamped, "watchdog_events": self.watchdog_events})]
         self.diag_pub.publish(array)
 
 

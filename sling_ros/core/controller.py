@@ -47,13 +47,10 @@ class MissionController(PhaseSequence):
         self.mission = setup.mission
         self.plan = setup.plan
         self.params = setup.params
-        # The model the controller predicts with: the sling without actuator
-        # limits, except the winch's acceleration limit, which shapes L(t).
-        self._ideal = dataclasses.replace(self.params, power_limit=math.inf,
-                                          torque_limit=math.inf, winch_rate_limit=math.inf)
         self.dt = self.mission.control_period
-        self._slope_cache: tuple | None = None  # (L, phi, slope) of _slope
-        self._held_rate: float | None = None  # the hub rate the safe hold keeps (rad/s)
+        self._rates = HubRateControl(setup)
+        self._ideal = self._rates.model
+        self._safe_hold = SafeHold(setup, self._rates)
 
     def command(self, t: float, s: SlingState) -> Command:
         """The command answering a state.
@@ -70,8 +67,8 @@ class MissionController(PhaseSequence):
             tether angle (rad). Held or aborted: the safe hold (`safe_hold`).
         """
         if self.held or self.aborted:
-            return self.safe_hold(s)
-        self._held_rate = None
+            return Command(*self._safe_hold.command(s), self.phase, 0.0)
+        self._safe_hold.release()
         ph, tau = self.update(t, s)
         dt, lf, p = self.dt, self.mission.final_length, self.params
         # Winch first: the hub's inverse dynamics depend on the rate it will reel at.
@@ -86,25 +83,38 @@ class MissionController(PhaseSequence):
             u = min(u, math.sqrt(2.0 * p.winch_accel_limit * max(gap, 0.0)))
         if isinstance(ph.hub, HubProfile):
             rate = ph.hub.rate
-            torque = self._torque_reaching(
+            torque = self._rates.torque_reaching(
                 s, u, rate(tau + dt) - (1.0 - FEEDBACK_GAIN) * (rate(tau) - s.theta_dot))
         else:
             torque = laws.power_torque(ph.hub.power, s.theta_dot)
             if self._may_pass(s, torque, ph.hub.cap):  # land on the cap instead of passing it
-                torque = min(torque, self._torque_reaching(s, u, ph.hub.cap))
+                torque = min(torque, self._rates.torque_reaching(s, u, ph.hub.cap))
         return Command(torque, u, ph.name, ph.nominal_angle(tau, s))
 
-    def safe_hold(self, s: SlingState) -> Command:
-        """The safe hold: the winch commanded to a stop (the winch reaches it within its
-        acceleration limit) and the hub held at the rate it had when the hold began,
-        through the inverse dynamics over a period (the motor's torque and power
-        limits bound what it gets). Zero torque instead would let the tether drag a
-        light hub down: on the tabletop rig, from 4.3 to 0.07 rad/s in 0.07 s."""
-        if self._held_rate is None:
-            self._held_rate = s.theta_dot
-        return Command(self._torque_reaching(s, 0.0, self._held_rate), 0.0, self.phase, 0.0)
+    def _may_pass(self, s: SlingState, torque: float, cap: float) -> bool:
+        """Could `torque` held for a period take the hub past `cap`? A cheap bound:
+        the whole sling's spin-up over the period plus the light hub's swing
+        against the tether, tau / (I_hub omega)."""
+        m, r, inertia = self._ideal.payload_mass, self._ideal.hub_radius, self._ideal.hub_inertia
+        whole = laws.system_inertia(inertia, m, r, s.length, s.phi)
+        swing = hub_swing_frequency(m, r, inertia, s.length, max(s.theta_dot, 1e-12))
+        reach = self.dt * torque / whole + torque / (inertia * swing)
+        return s.theta_dot + min(reach, self.dt * torque / inertia) >= cap
 
-    def _torque_reaching(self, s: SlingState, winch_rate: float, target_rate: float) -> float:
+
+class HubRateControl:
+    """Inverse dynamics over one control period: the held hub torque (N m) that
+    brings the hub to a target rate, on the controller's model of the sling (the
+    sling without actuator limits, but for the winch's acceleration limit, which
+    shapes L(t); the plant or the drive applies the rest)."""
+
+    def __init__(self, setup: MissionSetup):
+        self.model = dataclasses.replace(setup.params, power_limit=math.inf,
+                                         torque_limit=math.inf, winch_rate_limit=math.inf)
+        self.dt = setup.mission.control_period
+        self._slope_cache: tuple | None = None  # (L, phi, slope) of _slope
+
+    def torque_reaching(self, s: SlingState, winch_rate: float, target_rate: float) -> float:
         """Inverse dynamics over one control period: the held torque after which the
         hub turns at `target_rate` (deadbeat rate feedback).
 
@@ -113,7 +123,7 @@ class MissionController(PhaseSequence):
         the model's own step, which is affine in the torque to first order (one
         secant from the instantaneous guess).
         """
-        p, dt = self._ideal, self.dt
+        p, dt = self.model, self.dt
         guess = hub_torque_for(p, s._replace(length_rate=winch_rate),
                                (target_rate - s.theta_dot) / dt)
         reached = predict_rate(p, s, dt, guess, winch_rate)
@@ -130,18 +140,33 @@ class MissionController(PhaseSequence):
         if cached and abs(s.length - cached[0]) <= 0.02 * cached[0] \
                 and abs(s.phi - cached[1]) <= 0.02:
             return cached[2]
-        probe = 1e-3 * abs(guess) + self._ideal.hub_inertia * abs(s.theta_dot) * 1e-6 / self.dt \
+        probe = 1e-3 * abs(guess) + self.model.hub_inertia * abs(s.theta_dot) * 1e-6 / self.dt \
             + 1e-12
-        slope = (predict_rate(self._ideal, s, self.dt, guess + probe, winch_rate) - reached) / probe
+        slope = (predict_rate(self.model, s, self.dt, guess + probe, winch_rate) - reached) / probe
         self._slope_cache = (s.length, s.phi, slope)
         return slope
 
-    def _may_pass(self, s: SlingState, torque: float, cap: float) -> bool:
-        """Could `torque` held for a period take the hub past `cap`? A cheap bound:
-        the whole sling's spin-up over the period plus the light hub's swing
-        against the tether, tau / (I_hub omega)."""
-        m, r, inertia = self._ideal.payload_mass, self._ideal.hub_radius, self._ideal.hub_inertia
-        whole = laws.system_inertia(inertia, m, r, s.length, s.phi)
-        swing = hub_swing_frequency(m, r, inertia, s.length, max(s.theta_dot, 1e-12))
-        reach = self.dt * torque / whole + torque / (inertia * swing)
-        return s.theta_dot + min(reach, self.dt * torque / inertia) >= cap
+
+class SafeHold:
+    """The safe hold (msg_docs/interfaces.md, Safety): the winch commanded to a stop,
+    which it reaches within its acceleration limit, and the hub held at the rate it
+    had when the hold began, through `HubRateControl` (the motor's torque and power
+    limits bound what it gets). Zero torque instead would let the tether drag a
+    light hub down: on the tabletop rig, from 4.3 to 0.07 rad/s in 0.07 s.
+
+    The controller holds with it on the supervisor's hold and abort; the simulator
+    with one of its own when commands stop coming."""
+
+    def __init__(self, setup: MissionSetup, rates: HubRateControl | None = None):
+        self._rates = rates or HubRateControl(setup)
+        self.rate: float | None = None  # the hub rate held (rad/s), None until holding
+
+    def command(self, s: SlingState) -> tuple[float, float]:
+        """(hub torque N m, winch rate m/s) that hold the sling in state `s`."""
+        if self.rate is None:
+            self.rate = s.theta_dot
+        return self._rates.torque_reaching(s, 0.0, self.rate), 0.0
+
+    def release(self) -> None:
+        """The hold is over: the next one holds the rate it begins at."""
+        self.rate = None

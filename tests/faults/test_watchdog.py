@@ -1,0 +1,78 @@
+"""Faults injected from outside the code, judged from the plant's own states: the
+controller process frozen by SIGSTOP in a realtime run. Real processes on a ROS
+domain of their own, started and ended by PID, every wait bounded."""
+from __future__ import annotations
+
+import signal
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+from sensor_msgs.msg import JointState
+
+from sling_ros.core.vocabulary import REALTIME
+from sling_ros.launcher.processes import graph_params, ros_domain, start_nodes, stop_nodes
+from sling_ros.launcher.watcher import GraphWatcher
+from sling_ros.nodes import CONTROLLER, SIM, SUPERVISOR
+from sling_ros.ros import convert, names, qos
+from tests.conftest import mission
+
+FREEZE = 1.5  # s wall the controller is stopped for
+SETTLE = 0.25  # s wall after the freeze begins: the 30 ms watchdog has fired by then
+
+
+def wait(watcher, condition, timeout, what):
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        watcher.spin(0.02)
+
+
+def test_a_frozen_controller_leaves_the_sling_held_by_the_simulator():
+    """Without a watchdog the simulator integrates the last command on and on: the
+    winch goes on reeling out and the hub on accelerating. With it, within its
+    timeout (3 control periods, 30 ms here) the plant's own states show the winch
+    stopped and the hub held at its rate; after SIGCONT the mission goes on."""
+    ms = mission("lab_tabletop")
+    specs = (SIM, CONTROLLER, SUPERVISOR)
+    with ros_domain(None) as domain, tempfile.TemporaryDirectory(prefix="sling-fault-") as tmp:
+        tmp = Path(tmp)
+        params = tmp / "params.yaml"
+        params.write_text(graph_params(ms, REALTIME, 1.0, specs=specs).text())
+        procs = start_nodes(specs, params, domain, tmp)
+        watcher = GraphWatcher(domain, name="fault_probe")
+        states: list[tuple[float, object]] = []  # (wall time received, sample)
+        watcher.node.create_subscription(
+            JointState, names.STATE,
+            lambda m: states.append((time.monotonic(), convert.state_from_message(m))),
+            qos.STREAM)
+        controller = dict(procs)[CONTROLLER.executable]
+        try:
+            wait(watcher, lambda: not watcher.missing({s.name for s in specs}, False), 30.0,
+                 "the graph")
+            assert watcher.start_mission()
+            wait(watcher, lambda: states and states[-1][1].state.length > 0.2, 30.0, "deploying")
+            frozen_at = time.monotonic()
+            controller.send_signal(signal.SIGSTOP)
+            try:
+                wait(watcher, lambda: time.monotonic() > frozen_at + FREEZE, FREEZE + 5.0,
+                     "the freeze")
+            finally:
+                controller.send_signal(signal.SIGCONT)
+            held = [s for wall, s in states if frozen_at + SETTLE < wall < frozen_at + FREEZE]
+            assert len(held) > 50, "the simulator went on publishing during the freeze"
+            assert held[-1].t - held[0].t > 0.5 * (FREEZE - SETTLE)  # sim time went on
+            assert all(s.state.length_rate == 0.0 for s in held)  # winch stopped
+            assert held[-1].state.length == held[0].state.length < ms.final_length
+            rate = held[0].state.theta_dot
+            assert rate > 2.9  # the deployment rate (3 rad/s), not dragged down
+            assert all(s.state.theta_dot == pytest.approx(rate, rel=1e-3) for s in held)
+            # commands again: the mission goes on to its end
+            wait(watcher, lambda: watcher.finished, 60.0, "the mission's summary")
+            assert watcher.summary["completed"]
+            assert states[-1][1].state.length == pytest.approx(ms.final_length, rel=1e-6)
+        finally:
+            watcher.close()
+            codes = stop_nodes(procs)
+    assert codes == {spec.executable: 0 for spec in specs}, codes
