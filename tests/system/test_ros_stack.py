@@ -160,6 +160,16 @@ def test_motor_drivers_replace_the_simulator(tmp_path):
         ended = time.time()
         outside = [(topic, t) for topic, t, _ in messages if not started <= t / 1e9 <= ended]
         assert not outside, f"{len(outside)} receive times outside {started}..{ended}: {outside[:5]}"
+        # after the run, the drivers hold the final state by themselves (their command
+        # watchdog): once the hub ran away on the last command, 6 -> 12.9 rad/s in 8 s
+        after = drivers_states(domain, seconds=2.0)
+        assert len(after) > 50
+        assert all(s.state.length_rate == 0.0 for s in after)
+        held = after[0].state.theta_dot  # the rate when commands stopped, held steady
+        # near the final 6 rad/s (realtime at 5x on a loaded machine tracks it within
+        # ~1 %: 6.07 seen), nothing like the runaway to 12.9 rad/s
+        assert held == pytest.approx(6.0, rel=0.05)
+        assert all(s.state.theta_dot == pytest.approx(held, rel=1e-4) for s in after)
     finally:
         drivers.send_signal(signal.SIGINT)
         try:
@@ -167,6 +177,36 @@ def test_motor_drivers_replace_the_simulator(tmp_path):
         except subprocess.TimeoutExpired:
             drivers.kill()
             drivers.wait()
+
+
+def drivers_states(domain: int, seconds: float, discovery: float = 15.0) -> list:
+    """The state samples the plant on `domain` publishes over `seconds` of wall time,
+    from its first sample (a late joiner may take seconds to discover it) on."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from sling_ros.ros import convert, names, qos
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node("after_run_probe", context=context)
+    samples = []
+    node.create_subscription(JointState, names.STATE,
+                             lambda m: samples.append(convert.state_from_message(m)), qos.STREAM)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        deadline = time.monotonic() + discovery
+        while not samples and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert samples, f"no state from the drivers on domain {domain} within {discovery} s"
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return samples
 
 
 def test_drivers_mode_needs_a_domain_and_says_what_is_missing():
