@@ -46,7 +46,8 @@ SIM = NodeSpec(
            default=1.0, low=0.0, high=1e6),
      Param("command_timeout", "s", "realtime: wall time without a valid command answering a "
            "current state after which the simulator holds the sling safely itself; null: 3 "
-           "control periods", default=None, low=0.0, high_open=True, nullable=True)),
+           "control periods of sim time (3 control_period / real_time_factor of wall time)",
+           default=None, low=0.0, high_open=True, nullable=True)),
     "the plant: publishes /clock and the sling state, integrates the commands")
 
 CONTROLLER = NodeSpec(

@@ -51,6 +51,9 @@ class SimNode(Node):
         self.t0, self.dt, self.k = ic.time, self.mission.control_period, 0
         self.command = (0.0, 0.0)  # held in realtime mode
         # realtime command watchdog (wall time): the simulator's own safe hold
+        # the default: 3 control periods of the plant's time; a command's age in plant
+        # time is what its effect depends on (30 ms of wall time at 5x admitted commands
+        # 15 periods old, and a loaded machine's realtime run went unstable)
         self.command_timeout = opts["command_timeout"] or 3.0 * self.dt / self.rtf
         self.current = deque(maxlen=math.ceil(self.command_timeout * self.rtf / self.dt) + 1)
         self.last_command_wall = 0.0

@@ -101,11 +101,15 @@ class GraphWatcher:
                   (f"{CONTROLLER.name} publishing {command}", has(pubs[command], CONTROLLER.name))]
         checks += [(f"{name} subscribing {state}", has(subs[state], name))
                    for name in (CONTROLLER.name, SUPERVISOR.name)]
-        if RECORDER.name in ours:  # matched from its side: it records what it receives
+        if RECORDER.name in ours:  # seen from its side: it records what it receives
             report = self.recorder[-1] if self.recorder else {}
-            checks += [(f"{RECORDER.name} receiving {topic}",
-                        int(report.get(names.matched_publishers_key(topic), 0)) >= 1)
-                       for topic in (state, command)]
+            checks += [(f"{RECORDER.name} receiving {command}",
+                        int(report.get(names.matched_publishers_key(command), 0)) >= 1),
+                       # a state recorded, not only the publisher matched: the plant's
+                       # writer has matched the recorder too, so the first answered state
+                       # cannot be published before it would reach the bag
+                       (f"{RECORDER.name} recording {state}",
+                        int(report.get(names.recorded_count_key(state), 0)) >= 1)]
         if drivers:
             known = ours | {node.get_name()}
             publishers = [i for i in pubs[state] if i.node_name not in known]
