@@ -29,7 +29,7 @@ class HotPathExecutor(SingleThreadedExecutor):
     timers, QoS event handlers: some twenty) for each message it delivers, and
     that was a third of the lockstep's step. This one waits on the node's `hot`
     subscriptions alone, with a wait set built once, taking what each holds in
-    order, and hands the rest (timers, services) to the full executor at least
+    order, and hands the rest (timers, services) to the full executor, one at least
     every HOUSEKEEPING s. Signals act as with `rclpy.spin`: each wait ends within
     HOUSEKEEPING, so SIGINT's KeyboardInterrupt and SIGTERM's shutdown are seen.
     """
