@@ -174,7 +174,8 @@ class SimNode(Node):
         array = DiagnosticArray()
         array.header.stamp = convert.stamp(self.now)
         array.status = [convert.status(self.get_name(), level, message, {
-            "sim_time_s": f"{self.now:.9f}", "steps": self.k, "published_states": self.published,
+            names.SIM_TIME_KEY: f"{self.now:.9f}", "steps": self.k,
+            "published_states": self.published,
             "rejected_commands": self.rejected, "stale_commands": self.stale,
             "clamped_commands": self.clamped, "watchdog_events": self.watchdog_events})]
         self.diag_pub.publish(array)

@@ -30,7 +30,7 @@ TOPICS = tuple(TOPIC_TYPES)
 
 
 # Diagnostics keys that other nodes read (the values are strings, as DiagnosticStatus has them).
-SIM_TIME_KEY = "sim_time_s"  # mission time of the last state taken, in the supervisor's status
+SIM_TIME_KEY = "sim_time_s"  # sim time in the simulator's status, mission time in the supervisor's
 
 
 def recorded_count_key(topic: str) -> str:
