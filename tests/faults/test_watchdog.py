@@ -60,7 +60,10 @@ def test_a_frozen_controller_leaves_the_sling_held_by_the_simulator():
                      "the freeze")
             finally:
                 controller.send_signal(signal.SIGCONT)
-            held = [s for wall, s in states if frozen_at + SETTLE < wall < frozen_at + FREEZE]
+            # when each state was published (rtf 1: stamp - offset on the wall clock), from
+            # the least delayed one: on a loaded machine this probe receives late
+            offset = max(s.t - wall for wall, s in states if s.state.length > 0.2)  # running
+            held = [s for _, s in states if frozen_at + SETTLE < s.t - offset < frozen_at + FREEZE]
             assert len(held) > 50, "the simulator went on publishing during the freeze"
             assert held[-1].t - held[0].t > 0.5 * (FREEZE - SETTLE)  # sim time went on
             assert all(s.state.length_rate == 0.0 for s in held)  # winch stopped
