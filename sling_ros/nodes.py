@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .core.schema import INF, Param
+from .core.schema import Param
 from .core.vocabulary import LOCKSTEP, MODE_HOLD, RUN_MODES, SIM_MODES, TRIP_ACTIONS
 
 PACKAGE = "sling_ros"  # the ament package: executables in lib/sling_ros
@@ -37,17 +37,28 @@ class NodeSpec:
         return next((p for p in self.params if p.name == name), None)
 
 
+# Parameters more than one node declares; `sling run` gives each node those it declares.
+REAL_TIME_FACTOR = Param("real_time_factor", "", "realtime mode: sim seconds per wall second",
+                         default=1.0, low=0.0, high=1e6)
+COMMAND_TIMEOUT = Param(
+    "command_timeout", "s", "wall time a state may go unanswered: the simulator (in realtime) "
+    "then holds the sling itself, the supervisor trips on a silent controller; null: 3 control "
+    "periods (control_period / real_time_factor of wall time each; the supervisor in lockstep: "
+    "stale_timeout)", default=None, low=0.0, high_open=True, nullable=True)
+
+
+def _derived(name: str, unit: str, what: str, rule: str) -> Param:
+    """A limit of the safety envelope: null derives it from the offline prediction."""
+    return Param(name, unit, f"{what}; null: {rule} (core.safety)", default=None, low=0.0,
+                 nullable=True)
+
+
 SIM = NodeSpec(
     "sling_sim_node", "sling_sim", PLANT, SIM_MODES,  # drivers mode: motor drivers are the plant
     (Param("mode", "", "lockstep: advance one control period per answered command; "
            "realtime: paced by the wall clock, commands held as they arrive",
            default=LOCKSTEP, kind=str, choices=SIM_MODES),
-     Param("real_time_factor", "", "sim seconds per wall second in realtime mode",
-           default=1.0, low=0.0, high=1e6),
-     Param("command_timeout", "s", "realtime: wall time without a valid command answering a "
-           "current state after which the simulator holds the sling safely itself; null: 3 "
-           "control periods of sim time (3 control_period / real_time_factor of wall time)",
-           default=None, low=0.0, high_open=True, nullable=True)),
+     REAL_TIME_FACTOR, COMMAND_TIMEOUT),
     "the plant: publishes /clock and the sling state, integrates the commands")
 
 CONTROLLER = NodeSpec(
@@ -56,19 +67,34 @@ CONTROLLER = NodeSpec(
 
 SUPERVISOR = NodeSpec(
     "sling_supervisor_node", "sling_supervisor", SUPERVISION, RUN_MODES,
-    (Param("tension_warn", "N", "filtered tension at which diagnostics turn WARN",
-           default=INF, low=0.0),
-     Param("tension_trip", "N", "filtered tension that trips the latched protection",
-           default=INF, low=0.0),
+    (Param("mode", "", "how the plant runs: lockstep waits for each command; realtime and "
+           "drivers keep wall time, so a command has a deadline", default=LOCKSTEP, kind=str,
+           choices=RUN_MODES),
+     REAL_TIME_FACTOR, COMMAND_TIMEOUT,
+     Param("command_deadline", "s", "wall time after its state by which a command counts as "
+           "on time; null: one control period (control_period / real_time_factor), none in "
+           "lockstep", default=None, low=0.0, high_open=True, nullable=True),
+     Param("max_deadline_miss_fraction", "", "states answered late or never beyond which a "
+           "completed mission is degraded", default=0.01, low=0.0, low_open=False, high=1.0),
+     _derived("tension_warn", "N", "filtered tension at which diagnostics turn WARN",
+              "1.1 x the predicted peak tension"),
+     _derived("tension_trip", "N", "filtered tension that trips the latched protection",
+              "1.25 x the predicted peak tension"),
      Param("tension_filter_time", "s", "time constant of the tension low-pass filter (sim time)",
            default=0.0, low=0.0, low_open=False),
-     Param("trip_action", "", "what a trip does until reset: hold (winch and hub stopped) or "
-           "abort (mission ended)", default=MODE_HOLD, kind=str, choices=TRIP_ACTIONS),
-     Param("stale_timeout", "s", "wall time without state after which diagnostics are STALE",
-           default=2.0, low=0.0),
+     _derived("max_hub_rate", "rad/s", "hub rate that trips", "1.1 x the predicted peak"),
+     _derived("max_tether_angle", "rad", "|tether angle| that trips",
+              "1.1 x the predicted peak"),
+     _derived("max_tracking_error", "", "difference from the offline prediction that trips, "
+              "as a fraction of its peak hub rate and of final_length", "0.1"),
+     Param("trip_action", "", "what a trip does until reset: hold (winch stopped, hub rate "
+           "held) or abort (the same, and the mission ends)", default=MODE_HOLD, kind=str,
+           choices=TRIP_ACTIONS),
+     Param("stale_timeout", "s", "wall time without a new state after which the plant counts "
+           "as lost (diagnostics STALE, the mission failed)", default=2.0, low=0.0),
      Param("phase_grace", "s", "sim time the controller's phase may differ from the measured "
            "one before a WARN", default=0.0, low=0.0, low_open=False)),
-    "mission phases and tension limits from the measured state")
+    "mission phases, the safety envelope and the loop's timing from the measured state")
 
 RECORDER = NodeSpec(
     "sling_recorder_node", "sling_recorder", RECORDING, RUN_MODES,

@@ -1,9 +1,13 @@
 """sling_supervisor_node: watches the measured state, independently of the
 controller. Tracks the mission phase (and flags disagreement with the
-controller's), filters the tension against a warning and a trip threshold with
-a latched trip that holds or aborts until reset, publishes /diagnostics
-(OK / WARN / ERROR, STALE when state stops) and, at the end, the mission summary.
-Its account begins with the state the controller's first command answers.
+controller's); holds the measured state in the safety envelope (core.safety:
+tension, slack, hub rate and reversal, tether angle, tracking of the offline
+prediction; limits from that prediction unless given) with a latched trip that
+holds or aborts until reset; times the loop (state->command latency, deadline
+misses, a silent controller trips, a silent plant fails the mission); publishes
+/diagnostics (OK / WARN / ERROR, STALE when no new state comes) and, at the end,
+the mission summary with its outcome. Its account begins with the state the
+controller's first command answers.
 """
 from __future__ import annotations
 
@@ -20,10 +24,12 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from sling_ros.core.phases import PhaseSequence, prepare
+from sling_ros.core.safety import (LIMITS, CommandTiming, Envelope, Prediction, Protection,
+                                   outcome)
 from sling_ros.core.summary import jsonable
-from sling_ros.core.supervision import MeasuredRun, MissionStart, TensionLimits, TensionMonitor
-from sling_ros.core.vocabulary import (ABORTED, COMPLETE, MODE_ABORT, MODE_HOLD, MODE_RUN,
-                                       OUTCOME_ABORTED, OUTCOME_COMPLETE, OUTCOME_TRIPPED,
+from sling_ros.core.supervision import MeasuredRun, MissionStart
+from sling_ros.core.vocabulary import (ABORTED, COMPLETE, LOCKSTEP, MODE_ABORT, MODE_HOLD,
+                                       MODE_RUN, OUTCOME_TRIPPED,
                                        PROTECTION_TRIP, PROTECTION_WARN, WAITING)
 from sling_ros.nodes import SUPERVISOR
 from sling_ros.ros import convert, names, qos
@@ -39,20 +45,29 @@ class SupervisorNode(Node):
     def __init__(self):
         super().__init__(SPEC.name)
         self.mission = declare_mission(self)
-        self.opts = declare_checked(self, SPEC.params)
+        self.opts = opts = declare_checked(self, SPEC.params)
         self.setup = prepare(self.mission)
         self.tracker = PhaseSequence(self.setup)  # the mission's phases, on measured states
-        self.monitor = TensionMonitor(TensionLimits(self.opts["tension_warn"],
-                                                    self.opts["tension_trip"],
-                                                    self.opts["tension_filter_time"]))
+        self.prediction = Prediction(self.setup)
+        self.envelope = Envelope.around(self.prediction, **{k: opts[k] for k in LIMITS})
+        self.protection = Protection(self.envelope, self.prediction)
+        wall_period = self.mission.control_period / opts["real_time_factor"]
+        lockstep = opts["mode"] == LOCKSTEP  # the plant waits: no deadline, only a stall
+        deadline = opts["command_deadline"] or (math.inf if lockstep else wall_period)
+        timeout = opts["command_timeout"] or (opts["stale_timeout"] if lockstep
+                                              else 3.0 * wall_period)
+        self.timing = CommandTiming(deadline, timeout)
         self.measured = MeasuredRun(self.setup, keep_all=False)  # constant memory
         self.controller_phase = WAITING
         self.disagree_since: float | None = None
         self.events: list[dict] = []
+        self.violations: list[str] = []  # what keeps a mission that ends from being complete
         self.mode = MODE_RUN
+        self.ever_held = False  # the prediction is tracked only until the first hold
         self.summary_sent = False
         self.hold_confirmed = False
-        self.last_state_wall: float | None = None
+        self.lost: str | None = None  # what was lost: the plant's states
+        self.last_new_state_wall: float | None = None
         self.sim_time = -math.inf
         self.bad_states = 0
         self.start = MissionStart(self.setup, keep=STATES_BEFORE_START)
@@ -82,6 +97,7 @@ class SupervisorNode(Node):
         if mode == MODE_RUN:  # the tracker's schedule clock stops and goes on as the controller's
             self.tracker.resume(self.sim_time)
         else:
+            self.ever_held = True
             self.tracker.hold(self.sim_time)
         self.mode_pub.publish(String(data=mode))
         self.event(f"mode {mode}: {why}")
@@ -90,14 +106,21 @@ class SupervisorNode(Node):
         self.events.append({"t_s": self.sim_time, "event": text})
         self.get_logger().info(text)
 
+    def trip(self, reason: str) -> None:
+        """A violation: named in the events and the violations, the trip action taken."""
+        self.violations.append(f"{reason} (t = {self.sim_time:.6g} s)")
+        self.event(f"trip: {reason}")
+        self.set_mode(self.opts["trip_action"], "trip")
+        self.publish_summary()
+
     def on_hold(self, request, response):
         self.set_mode(MODE_HOLD, "operator hold")
         response.success, response.message = self.mode == MODE_HOLD, self.mode
         return response
 
     def on_resume(self, request, response):
-        if self.monitor.level == PROTECTION_TRIP:
-            response.success, response.message = False, "tension trip latched: reset first"
+        if self.protection.level == PROTECTION_TRIP:
+            response.success, response.message = False, "trip latched: reset first"
         elif self.mode == MODE_ABORT:
             response.success, response.message = False, "aborted: a mission cannot resume"
         else:
@@ -111,9 +134,9 @@ class SupervisorNode(Node):
         return response
 
     def on_reset(self, request, response):
-        was = self.monitor.level
-        self.monitor.reset()
-        self.event(f"reset (tension protection was {was})")
+        was = self.protection.reason
+        self.protection.reset()
+        self.event(f"reset (trip was: {was or 'none'})")
         response.success, response.message = True, f"trip cleared; mode stays {self.mode}"
         return response
 
@@ -122,8 +145,10 @@ class SupervisorNode(Node):
         self.controller_phase = msg.data
 
     def on_command(self, msg: JointState) -> None:
+        stamp = convert.stamp_ns(msg.header.stamp)
+        self.timing.command(stamp, time.monotonic())
         if not self.start.started:  # the first command: the mission starts at its state
-            for sample in self.start.begin(convert.stamp_ns(msg.header.stamp)):
+            for sample in self.start.begin(stamp):
                 self.take(sample)
 
     def on_state(self, msg: JointState) -> None:
@@ -133,9 +158,31 @@ class SupervisorNode(Node):
             self.bad_states += 1
             self.get_logger().error(f"state ignored: {exc}", throttle_duration_sec=1.0)
             return
-        self.last_state_wall = time.monotonic()
+        wall = time.monotonic()
+        if self.start.started and self.timing.state(sample.stamp_ns, wall):
+            self.last_new_state_wall = wall
+        elif not self.start.started:
+            self.last_new_state_wall = wall
         for ready in self.start.add(sample):
             self.take(ready)
+        self.check_liveness(wall)
+
+    def check_liveness(self, wall: float) -> None:
+        """A silent controller trips; a plant without a new state is lost."""
+        if self.summary_sent or not self.start.started:
+            return
+        silent = self.timing.silent_for(wall)
+        if silent > self.timing.timeout and self.protection.tripped_at is None:
+            reason = f"controller silent: a state unanswered for {silent:.3g} s"
+            self.protection.trip(self.sim_time, reason)  # latched like any other trip
+            self.trip(reason)
+        elif (self.last_new_state_wall is not None
+              and wall - self.last_new_state_wall > self.opts["stale_timeout"]
+              and silent <= self.timing.timeout):
+            self.lost = (f"plant silent: no new state for {wall - self.last_new_state_wall:.3g} s "
+                         f"(last at {self.sim_time:.6g} s)")
+            self.event(self.lost)
+            self.finish()
 
     def take(self, sample) -> None:
         """One state, at mission time, into the phase tracker, the ledger and the
@@ -145,29 +192,27 @@ class SupervisorNode(Node):
             return  # after the end, or a state offered again (lockstep resend)
         self.sim_time = t
         before, entered = self.tracker.phase, len(self.tracker.transitions)
-        phase = self.tracker.update(t, state)[0].name
-        if phase != before:
-            self.event(f"measured phase {phase}")
+        ph, tau = self.tracker.update(t, state)
+        if ph.name != before:
+            self.event(f"measured phase {ph.name}")
         self.measured.add(t, state, torque, tension,
                           pin=len(self.tracker.transitions) != entered)
-        level = self.monitor.level
-        if self.monitor.update(t, tension) == PROTECTION_TRIP and level != PROTECTION_TRIP:
-            self.event(f"tension trip: filtered {self.monitor.filtered:.6g} N >= "
-                       f"{self.opts['tension_trip']:.6g} N")
-            self.set_mode(self.opts["trip_action"], "tension trip")
-            self.publish_summary(OUTCOME_TRIPPED)
-        if self.mode == MODE_HOLD and not self.hold_confirmed and state.length_rate == 0.0:
+        tracking = None if self.ever_held else (ph.name, tau)  # the prediction never held
+        reason = self.protection.update(t, state, tension, tracking)
+        if reason is not None:
+            self.trip(reason)
+        if self.mode != MODE_RUN and not self.hold_confirmed \
+                and self.prediction.winch_stopped(state):
             self.hold_confirmed = True  # the measured state shows the hold took effect
             self.event(f"sling held: winch stopped, hub at {state.theta_dot:.6g} rad/s")
-            if self.monitor.level == PROTECTION_TRIP:
-                self.publish_summary(OUTCOME_TRIPPED)
-        elif self.mode != MODE_HOLD:
+            if self.protection.level == PROTECTION_TRIP:
+                self.publish_summary()
+        elif self.mode == MODE_RUN:
             self.hold_confirmed = False
-        self.check_agreement(t, phase)
-        if phase == COMPLETE and self.monitor.level != PROTECTION_TRIP:
-            self.finish(OUTCOME_COMPLETE)  # a latched trip is never a completed mission
-        elif self.controller_phase == ABORTED:
-            self.finish(OUTCOME_ABORTED)
+        self.check_agreement(t, ph.name)
+        if (ph.name == COMPLETE and self.protection.level != PROTECTION_TRIP) \
+                or self.controller_phase == ABORTED:
+            self.finish()  # a latched trip is never a completed mission
 
     def check_agreement(self, t: float, phase: str) -> None:
         ctrl = self.controller_phase
@@ -183,34 +228,51 @@ class SupervisorNode(Node):
                 and self.sim_time - self.disagree_since > self.opts["phase_grace"]
                 + self.mission.control_period)
 
-    def publish_summary(self, outcome: str) -> dict:
+    def judged(self) -> tuple[str | None, list[str]]:
+        """The outcome so far (None: the mission goes on) and the violations."""
+        violations = list(self.violations)
+        if self.timing.miss_fraction > self.opts["max_deadline_miss_fraction"]:
+            violations.append(f"deadline misses {self.timing.miss_fraction:.2%} of states > "
+                              f"{self.opts['max_deadline_miss_fraction']:.2%}")
+        return outcome(ended=self.tracker.complete, tripped=self.protection.level == PROTECTION_TRIP,
+                       aborted=self.controller_phase == ABORTED or self.mode == MODE_ABORT,
+                       lost=self.lost is not None, violations=violations), violations
+
+    def publish_summary(self) -> dict:
         """The run so far as the sensors saw it (latched: a late reader gets it too)."""
-        summary = self.measured.summary(self.tracker.transitions)
-        summary.update(steps=self.measured.samples - 1, events=self.events, outcome=outcome,
-                       held=self.hold_confirmed,
-                       peak_filtered_tension_N=self.monitor.peak_filtered,
-                       tension_warn_N=self.opts["tension_warn"],
-                       tension_trip_N=self.opts["tension_trip"])
+        result, violations = self.judged()
+        summary = self.measured.summary(self.tracker.transitions) if self.measured.samples \
+            else {}
+        summary.update(steps=max(self.measured.samples - 1, 0), events=self.events,
+                       outcome=result or OUTCOME_TRIPPED, violations=violations,
+                       held=self.hold_confirmed, lost=self.lost,
+                       peak_filtered_tension_N=self.protection.peak_filtered,
+                       tension_warn_N=self.envelope.tension_warn,
+                       tension_trip_N=self.envelope.tension_trip,
+                       envelope=self.envelope.as_dict(), timing=self.timing.stats())
         self.summary_pub.publish(String(data=json.dumps(jsonable(summary))))
         return summary
 
-    def finish(self, outcome: str) -> None:
+    def finish(self) -> None:
         """The mission has ended: publish its summary and stop accumulating."""
         self.summary_sent = True
-        self.event(f"mission {outcome}")
-        self.publish_summary(outcome)
+        self.event(f"mission {self.judged()[0]}")
+        self.publish_summary()
 
     # ------------------------------------------------------------ diagnostics
     def publish_diagnostics(self) -> None:
+        wall = time.monotonic()
+        self.check_liveness(wall)
         level, message = DiagnosticStatus.OK, "ok"
-        if self.last_state_wall is None or (time.monotonic() - self.last_state_wall
-                                            > self.opts["stale_timeout"]):
-            level, message = DiagnosticStatus.STALE, "no state received"
-        elif self.monitor.level == PROTECTION_TRIP:
-            level, message = DiagnosticStatus.ERROR, f"tension trip latched ({self.mode})"
+        if self.last_new_state_wall is None or (wall - self.last_new_state_wall
+                                                > self.opts["stale_timeout"]):
+            level, message = DiagnosticStatus.STALE, self.lost or "no new state received"
+        elif self.protection.level == PROTECTION_TRIP:
+            level, message = DiagnosticStatus.ERROR, (f"trip latched ({self.mode}): "
+                                                      f"{self.protection.reason}")
         elif self.mode == MODE_ABORT:
             level, message = DiagnosticStatus.ERROR, ABORTED
-        elif self.monitor.level == PROTECTION_WARN:
+        elif self.protection.level == PROTECTION_WARN:
             level, message = DiagnosticStatus.WARN, "tension above the warning threshold"
         elif self.disagreement:
             level, message = DiagnosticStatus.WARN, (
@@ -220,13 +282,16 @@ class SupervisorNode(Node):
             level, message = DiagnosticStatus.WARN, "held"
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
-        filtered = self.monitor.filtered
+        filtered = self.protection.filtered
+        timing = {k: f"{v:.6g}" if isinstance(v, float) else v
+                  for k, v in self.timing.stats().items()}
         array.status = [convert.status(self.get_name(), level, message, {
             names.SIM_TIME_KEY: f"{max(self.sim_time, 0.0):.9f}", "measured_phase": self.tracker.phase,
             "controller_phase": self.controller_phase, "mode": self.mode,
             "tension_filtered_N": "nan" if filtered is None else f"{filtered:.6g}",
-            "protection": self.monitor.level, "mission_time_planned_s": f"{self.setup.plan.mission_time:.3f}",
-            "summary_published": self.summary_sent, "bad_states": self.bad_states})]
+            "protection": self.protection.level,
+            "mission_time_planned_s": f"{self.setup.plan.mission_time:.3f}",
+            "summary_published": self.summary_sent, "bad_states": self.bad_states, **timing})]
         self.diag_pub.publish(array)
 
 

@@ -11,6 +11,7 @@ from sling_ros.core.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
+SHIPPED = tuple(sorted(p.stem for p in CONFIG.glob("*.yaml")))  # the shipped missions
 
 
 def mission(name: str, **overrides):

@@ -21,7 +21,7 @@ from ..core.errors import SlingError
 from ..core.phases import prepare
 from ..core.simulate import COLUMNS, Run, simulate, simulate_continuous
 from ..core.summary import jsonable
-from ..core.vocabulary import LOCKSTEP, PHASES, RUN_MODES, SIM_MODES, TRIP_ACTIONS
+from ..core.vocabulary import LOCKSTEP, PHASES, RUN_MODES, SIM_MODES
 
 
 def _mission_args(parser: argparse.ArgumentParser) -> None:
@@ -173,15 +173,36 @@ def plot_mission_for(run: Run, path, title: str) -> None:
     plot_mission(run.series, run.summary["phases"], path, title)
 
 
+EXIT_CODES_TEXT = """exit codes (the outcome in the JSON and the summary says the same):
+  0  complete: the end state reached, no trip, no watchdog event, deadline misses in bounds
+  1  tripped or aborted (Ctrl-C and SIGTERM abort: the plant is left held)
+  2  a configuration or start-up failure
+  3  --timeout reached (the mission aborted)
+  4  degraded: the end state reached, with the violations listed
+  5  failed: a node or the plant lost, or the motor drivers not holding at the end"""
+
+
+METAVARS = {"s": "SECONDS", "": "X"}
+
+
+def node_options():
+    """The nodes' own parameters `sling run` offers as options (mode and the real-time
+    factor have options of their own)."""
+    from ..nodes import SIM, SUPERVISOR
+    seen = {"mode", "real_time_factor"}
+    for param in (*SIM.params, *SUPERVISOR.params):
+        if param.name not in seen:
+            seen.add(param.name)
+            yield param
+
+
 def cmd_run(args) -> int:
     from ..launcher.mission import RunOptions, run_mission  # rclpy only when ROS is asked for
     ms = load(args)
     opts = RunOptions(  # checks every option: a bad one stops the run before any node starts
         mode=args.mode, real_time_factor=args.real_time_factor, domain=args.domain,
         timeout=args.timeout, startup_timeout=args.startup_timeout,
-        supervision={"tension_warn": args.tension_warn, "tension_trip": args.tension_trip,
-                     "tension_filter_time": args.tension_filter_time,
-                     "trip_action": args.trip_action},
+        node_options={p.name: getattr(args, p.name) for p in node_options()},
         record=not args.no_record, runs_dir=Path(args.runs_dir))
     bar = ProgressBar(prepare(ms).plan.mission_time)
     try:
@@ -251,7 +272,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", metavar="FILE", help="write the time series")
     p.set_defaults(func=cmd_simulate)
     p = sub.add_parser("run", help="run the ROS stack (simulator or drivers, controller, "
-                                   "supervisor, recorder)")
+                                   "supervisor, recorder)", epilog=EXIT_CODES_TEXT,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     _mission_args(p)
     p.add_argument("--mode", choices=RUN_MODES, default=LOCKSTEP,
                    help="lockstep or realtime: the simulator is the plant; drivers: no "
@@ -263,10 +285,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=3600.0, metavar="SECONDS",
                    help="wall-clock limit of the mission")
     p.add_argument("--startup-timeout", type=float, default=30.0, metavar="SECONDS")
-    p.add_argument("--tension-warn", type=float, default=None, metavar="N")
-    p.add_argument("--tension-trip", type=float, default=None, metavar="N")
-    p.add_argument("--tension-filter-time", type=float, default=None, metavar="SECONDS")
-    p.add_argument("--trip-action", choices=TRIP_ACTIONS, default=None)
+    for param in node_options():  # the nodes' own parameters (sling_ros.nodes)
+        p.add_argument(f"--{param.name.replace('_', '-')}", default=None,
+                       **({"choices": param.choices} if param.choices else {"type": float}),
+                       metavar=None if param.choices else METAVARS.get(param.unit, param.unit),
+                       help=f"{param.description} (default: "
+                            f"{'derived' if param.default is None else param.default})")
     p.add_argument("--no-record", action="store_true",
                    help="do not record the run (default: a rosbag2 bag in the run directory)")
     p.add_argument("--runs-dir", default="runs", metavar="DIR",

@@ -1,14 +1,13 @@
 """Supervision from the measured state alone, independent of the controller
-process: filtered tension limits with a latched trip, the start of the mission
-among streamed states, and the mission's energy ledger and summary. (The phase
-is tracked by the mission's own `phases.PhaseSequence` on measured states.) The
-supervisor node and `sling report` are thin adapters over this.
+process: the start of the mission among streamed states, and the mission's
+energy ledger and summary. (The phase is tracked by the mission's own
+`phases.PhaseSequence` on measured states; the safety envelope and the loop's
+timing are `safety`'s.) The supervisor node and `sling report` are thin adapters
+over this.
 """
 from __future__ import annotations
 
-import math
 from collections import deque
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -17,7 +16,6 @@ from .dynamics import SlingState, kinetic_energy
 from .phases import MissionSetup
 from .summary import summarize
 from .timebase import nanoseconds
-from .vocabulary import PROTECTION_OK, PROTECTION_TRIP, PROTECTION_WARN
 
 
 class Sample(NamedTuple):
@@ -79,58 +77,6 @@ class MissionStart:
 
     def _shift(self, s: Sample) -> Sample:
         return s._replace(t=s.stamp_ns / 1e9 - self.offset)
-
-
-@dataclass
-class TensionLimits:
-    warn: float = math.inf  # N
-    trip: float = math.inf  # N
-    filter_time: float = 0.0  # s, first-order low-pass time constant (0: unfiltered)
-
-    def __post_init__(self):
-        for name in ("warn", "trip", "filter_time"):
-            value = getattr(self, name)
-            if math.isnan(value) or value < 0:
-                raise ValueError(f"tension {name} = {value!r}: must be >= 0")
-
-
-class TensionMonitor:
-    """Low-pass filtered tension against a warning and a trip threshold; the trip
-    latches until `reset`. The filter keeps a single noisy sample from tripping."""
-
-    def __init__(self, limits: TensionLimits):
-        self.limits = limits
-        self.filtered: float | None = None
-        self._last_t: float | None = None
-        self.tripped_at: float | None = None
-        self.peak_filtered = -math.inf
-
-    def update(self, t: float, tension: float) -> str:
-        """Feed one sample (t s, tension N); return the protection level."""
-        if not math.isfinite(tension):
-            return self.level
-        if self.filtered is None or self.limits.filter_time == 0.0:
-            self.filtered = tension
-        else:
-            dt = max(0.0, t - self._last_t)
-            a = 1.0 - math.exp(-dt / self.limits.filter_time)
-            self.filtered += a * (tension - self.filtered)
-        self._last_t = t
-        self.peak_filtered = max(self.peak_filtered, self.filtered)
-        if self.tripped_at is None and self.filtered >= self.limits.trip:
-            self.tripped_at = t
-        return self.level
-
-    @property
-    def level(self) -> str:
-        if self.tripped_at is not None:
-            return PROTECTION_TRIP
-        if self.filtered is not None and self.filtered >= self.limits.warn:
-            return PROTECTION_WARN
-        return PROTECTION_OK
-
-    def reset(self) -> None:
-        self.tripped_at = None
 
 
 class MeasuredRun:

@@ -27,5 +27,8 @@ TRIP_ACTIONS = (MODE_HOLD, MODE_ABORT)
 # Tension protection levels (latched trip).
 PROTECTION_OK, PROTECTION_WARN, PROTECTION_TRIP = "ok", "warn", "trip"
 
-# Outcomes of a mission, as the supervisor's summary reports them.
+# Outcomes of a mission (core.safety.outcome): complete, degraded (the end state reached
+# with violations), tripped, aborted, failed (a node or the plant lost).
 OUTCOME_COMPLETE, OUTCOME_TRIPPED, OUTCOME_ABORTED = COMPLETE, "tripped", ABORTED
+OUTCOME_DEGRADED, OUTCOME_FAILED = "degraded", "failed"
+OUTCOMES = (OUTCOME_COMPLETE, OUTCOME_DEGRADED, OUTCOME_TRIPPED, OUTCOME_ABORTED, OUTCOME_FAILED)

@@ -18,14 +18,23 @@ import yaml
 from ..core.config import Mission
 from ..core.errors import ConfigError
 from ..core.summary import jsonable
-from ..core.vocabulary import DRIVERS, LOCKSTEP, OUTCOME_COMPLETE, RUN_MODES
-from ..nodes import NODES, RECORDER, SIM, SUPERVISOR
+from ..core.phases import prepare
+from ..core.safety import Prediction, outcome
+from ..core.vocabulary import (DRIVERS, LOCKSTEP, OUTCOME_ABORTED, OUTCOME_COMPLETE,
+                               OUTCOME_DEGRADED, OUTCOME_FAILED, OUTCOME_TRIPPED, RUN_MODES)
+from ..nodes import CONTROLLER, NODES, RECORDER, SIM, SUPERVISOR
 from .processes import (DOMAIN_IDS, RunError, dead, graph, graph_params, ros_domain,
                         start_nodes, stop_nodes)
 from .watcher import GraphWatcher
 
-EXIT_COMPLETE, EXIT_TRIP, EXIT_STARTUP, EXIT_TIMEOUT = 0, 1, 2, 3
+# Exit codes of `sling run` (its --help, the README and msg_docs say the same).
+EXIT_STARTUP, EXIT_TIMEOUT = 2, 3  # a configuration or start-up failure; the --timeout
+EXIT_CODES = {OUTCOME_COMPLETE: 0, OUTCOME_TRIPPED: 1, OUTCOME_ABORTED: 1,
+              OUTCOME_DEGRADED: 4, OUTCOME_FAILED: 5}
 DRAIN_TIMEOUT = 30.0  # s for the recorder to take the last messages after the simulator stops
+ABORT_WAIT = 10.0  # s for the supervisor's summary after an abort `sling run` asks for
+HOLD_WAIT = 10.0  # s for the drivers' measured winch to stop before the controller is stopped
+HOLD_WATCH = 2.0  # s the drivers must hold by themselves once the controller has stopped
 LOG_TAIL = 4000  # characters of a failed node's log kept in the result
 
 
@@ -33,15 +42,15 @@ LOG_TAIL = 4000  # characters of a failed node's log kept in the result
 class RunOptions:
     """How `run_mission` runs: `mode` one of vocabulary.RUN_MODES; `domain` the ROS
     domain (None: a free one; required in drivers mode); timeouts in wall seconds;
-    `supervision` the supervisor's own parameters (None: its defaults); `record`
-    into a new run directory under `runs_dir`."""
+    `node_options` the nodes' own parameters, each to the nodes that declare it
+    (None: their defaults); `record` into a new run directory under `runs_dir`."""
 
     mode: str = LOCKSTEP
     real_time_factor: float = 1.0
     domain: int | None = None
     timeout: float = 3600.0
     startup_timeout: float = 30.0
-    supervision: dict | None = None
+    node_options: dict | None = None
     record: bool = True
     runs_dir: Path = Path("runs")
 
@@ -58,7 +67,7 @@ class RunOptions:
                               ("--startup-timeout", self.startup_timeout)):
             if not (isinstance(value, (int, float)) and 0.0 < value < math.inf):
                 raise RunError(f"{option} {value!r}: must be a finite number of seconds > 0")
-        given = {"real_time_factor": self.real_time_factor, **(self.supervision or {})}
+        given = {"real_time_factor": self.real_time_factor, **(self.node_options or {})}
         params = {p.name: p for p in (*SIM.params, *SUPERVISOR.params)}
         for name, value in given.items():
             if value is not None:
@@ -82,13 +91,20 @@ def new_run_dir(runs: Path, scenario: str) -> Path:
 
 
 def _terminate(signum, frame):
-    raise KeyboardInterrupt  # SIGTERM ends `sling run` like Ctrl-C: nodes stopped, nothing orphaned
+    # SIGTERM ends `sling run` like Ctrl-C: the mission aborted, the plant left safe,
+    # the nodes stopped, nothing orphaned; further signals wait for that to finish
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+    raise KeyboardInterrupt
 
 
 def run_mission(ms: Mission, opts: RunOptions, progress: Callable[[float, str], None]
                 ) -> tuple[int, dict]:
-    """Start the graph, run one mission; return (exit code, result)."""
-    signal.signal(signal.SIGTERM, _terminate)
+    """Start the graph, run one mission, leave the plant safe; return (exit code,
+    result). The result has an `outcome` once the mission started, an `error` when
+    it did not end as planned."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _terminate)
     if opts.mode == DRIVERS and opts.domain is None:
         return EXIT_STARTUP, {"error": "--mode drivers needs --domain: the ROS domain the "
                                        "motor drivers are on"}
@@ -102,16 +118,13 @@ def run_mission(ms: Mission, opts: RunOptions, progress: Callable[[float, str], 
         logs = Path(run_dir or tmp)
         params_path = logs / "params.yaml"
         params_path.write_text(graph_params(ms, opts.mode, opts.real_time_factor,
-                                            opts.supervision, bag, specs).text())
+                                            opts.node_options, bag, specs).text())
         procs = start_nodes(specs, params_path, domain, logs)
         try:
-            code, result = _follow(domain, procs, opts, progress)
+            code, result = _follow(ms, domain, procs, opts, progress)
         finally:
             codes = stop_nodes(procs)
         result.update(mode=opts.mode, ros_domain_id=domain, node_exit_codes=codes)
-        if run_dir is not None:
-            result.update(run_dir=str(run_dir), bag_path=str(bag))
-            (run_dir / "summary.json").write_text(json.dumps(jsonable(result), indent=2))
         killed = [n for n, c in codes.items() if c == -signal.SIGKILL]
         if killed:
             result["killed_after_grace"] = killed
@@ -119,46 +132,123 @@ def run_mission(ms: Mission, opts: RunOptions, progress: Callable[[float, str], 
         if code == EXIT_STARTUP or failed:
             result["node_logs"] = {n: (logs / f"{n}.log").read_text()[-LOG_TAIL:] for n, _ in procs
                                    if code == EXIT_STARTUP or n in failed}
+        if run_dir is not None:
+            result.update(run_dir=str(run_dir), bag_path=str(bag))
+            (run_dir / "summary.json").write_text(json.dumps(jsonable(result), indent=2))
         return code, result
 
 
-def _follow(domain: int, procs, opts: RunOptions, progress) -> tuple[int, dict]:
-    """Wait for the graph, start the mission and follow it to its summary."""
+def _follow(ms: Mission, domain: int, procs, opts: RunOptions, progress) -> tuple[int, dict]:
+    """Wait for the graph, start the mission, follow it to its summary and leave the
+    plant safe."""
     running = {n for n, _ in procs}
     ours = {spec.name for spec in NODES if spec.executable in running}  # node names
     watcher = GraphWatcher(domain)
     try:
-        deadline = time.monotonic() + opts.startup_timeout
-        while True:
-            watcher.spin()
-            if dead(procs):
-                return EXIT_STARTUP, {"error": f"node(s) ended during start-up: {dead(procs)}"}
-            missing = watcher.missing(ours, opts.mode == DRIVERS)
-            if not missing:
-                break
-            if time.monotonic() > deadline:
-                return EXIT_STARTUP, {"error": f"the graph did not come up on ROS domain {domain} "
-                                               f"within {opts.startup_timeout:g} s; missing: "
-                                               f"{', '.join(missing)}"}
-        if not watcher.start_mission():
-            return EXIT_STARTUP, {"error": "the controller did not accept the start request"}
+        try:
+            error = _start(watcher, procs, ours, opts)
+        except KeyboardInterrupt:
+            error = "interrupted during start-up"
+        if error:
+            return EXIT_STARTUP, {"error": error}
+        if opts.mode == DRIVERS:
+            watcher.watch_states()
         started = time.monotonic()
-        deadline = started + opts.timeout
-        while not watcher.finished:
-            watcher.spin()
-            progress(watcher.sim_time, watcher.phase)
-            if dead(procs):
-                return EXIT_STARTUP, {"error": f"node(s) ended during the mission: {dead(procs)}"}
-            if time.monotonic() > deadline:
-                return EXIT_TIMEOUT, {"error": f"mission not finished within {opts.timeout:g} s "
-                                               f"(sim time {watcher.sim_time:.1f} s, phase "
-                                               f"{watcher.phase})"}
-        summary = dict(watcher.summary)
-        summary["mission_wall_s"] = wall = time.monotonic() - started  # start to summary
-        if RECORDER.executable in running:
+        error, code = None, None
+        try:
+            error, code = _mission(watcher, procs, started + opts.timeout, progress)
+        except KeyboardInterrupt:
+            error = "interrupted: the mission was aborted"
+        if error and not any(n == SUPERVISOR.executable for n, _ in dead(procs)):
+            watcher.abort_mission()  # the controller holds the sling; the supervisor sums up
+            _wait(watcher, lambda: watcher.finished, ABORT_WAIT)
+        result = dict(watcher.summary or {})
+        result["mission_wall_s"] = wall = time.monotonic() - started  # start to summary
+        if "steps" in result:
+            result["step_rate_hz"] = result["steps"] / wall if wall > 0 else math.nan
+        lost = [n for n, c in dead(procs)]
+        if lost:
+            error = f"node(s) ended during the mission: {dead(procs)}"
+        if opts.mode == DRIVERS:
+            result["drivers_hold"] = hold = _leave_drivers_holding(ms, watcher, procs)
+            if hold["why_not"]:
+                lost.append("the motor drivers' hold")
+                error = (error + "; " if error else "") + (
+                    f"the motor drivers do not hold the sling: {hold['why_not']}")
+        if RECORDER.executable in running and not lost:
             watcher.drain(procs, DRAIN_TIMEOUT)
-        summary["step_rate_hz"] = summary["steps"] / wall if wall > 0 else math.nan
-        code = EXIT_COMPLETE if summary.get("outcome") == OUTCOME_COMPLETE else EXIT_TRIP
-        return code, summary
+        violations = list(result.get("violations", []))
+        watchdog = int(watcher.simulator.get("watchdog_events", 0))
+        if watchdog:
+            violations.append(f"the simulator's command watchdog fired {watchdog} time(s)")
+        result["violations"] = violations
+        result["outcome"] = outcome(
+            ended=result.get("completed", False), tripped=result.get("outcome") == OUTCOME_TRIPPED,
+            aborted=result.get("outcome") == OUTCOME_ABORTED, lost=bool(lost) or
+            result.get("outcome") == OUTCOME_FAILED, violations=violations)
+        if error:
+            result["error"] = error
+        return code or EXIT_CODES.get(result["outcome"], EXIT_STARTUP), result
     finally:
         watcher.close()
+
+
+def _start(watcher: GraphWatcher, procs, ours: set[str], opts: RunOptions) -> str | None:
+    """Wait for the graph and start the mission; what went wrong, if anything."""
+    deadline = time.monotonic() + opts.startup_timeout
+    while True:
+        watcher.spin()
+        if dead(procs):
+            return f"node(s) ended during start-up: {dead(procs)}"
+        missing = watcher.missing(ours, opts.mode == DRIVERS)
+        if not missing:
+            break
+        if time.monotonic() > deadline:
+            return (f"the graph did not come up on ROS domain {watcher.domain} within "
+                    f"{opts.startup_timeout:g} s; missing: {', '.join(missing)}")
+    if not watcher.start_mission():
+        return "the controller did not accept the start request"
+    return None
+
+
+def _mission(watcher: GraphWatcher, procs, deadline: float, progress
+             ) -> tuple[str | None, int | None]:
+    """Follow the mission to the supervisor's summary: (error, exit code) when it
+    ended otherwise."""
+    while not watcher.finished:
+        watcher.spin()
+        progress(watcher.sim_time, watcher.phase)
+        if dead(procs):
+            return f"node(s) ended during the mission: {dead(procs)}", None
+        if time.monotonic() > deadline:
+            return (f"mission not finished within the --timeout (sim time "
+                    f"{watcher.sim_time:.1f} s, phase {watcher.phase}): aborted"), EXIT_TIMEOUT
+    return None, None
+
+
+def _wait(watcher: GraphWatcher, condition, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        watcher.spin(0.05)
+    return True
+
+
+def _leave_drivers_holding(ms: Mission, watcher: GraphWatcher, procs) -> dict:
+    """Drivers mode: once the measured winch has stopped (the controller holds the
+    final state, or the safe hold after a trip or an abort), stop the controller and
+    watch the drivers hold the sling by themselves (their command watchdog, the
+    contract's). Returns what was seen; `why_not` says why it is not a hold."""
+    prediction = Prediction(prepare(ms))
+    _wait(watcher, lambda: watcher.states and prediction.winch_stopped(watcher.states[-1][1]),
+          HOLD_WAIT)
+    stop_nodes([(n, p) for n, p in procs if n == CONTROLLER.executable])
+    since = time.monotonic()
+    _wait(watcher, lambda: time.monotonic() > since + HOLD_WATCH, HOLD_WATCH + 1.0)
+    states = watcher.states_since(since)
+    why = prediction.not_held(states)
+    last = states[-1] if states else None
+    return {"why_not": why, "watched_s": HOLD_WATCH, "states": len(states),
+            "hub_rate_rad_s": last.theta_dot if last else None,
+            "winch_rate_m_s": last.length_rate if last else None}

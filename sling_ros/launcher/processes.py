@@ -14,7 +14,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from ..core.errors import SlingError
-from ..nodes import NODES, PACKAGE, RECORDER, RECORDING, SIM, SUPERVISOR, NodeSpec
+from ..nodes import NODES, PACKAGE, RECORDER, RECORDING, SIM, NodeSpec
 from ..ros.runner import DUMP_STACKS
 
 DOMAIN_IDS = range(0, 102)  # the ROS_DOMAIN_IDs ROS 2 documents as safe on Linux
@@ -79,17 +79,20 @@ def graph(mode: str, record: bool) -> tuple[NodeSpec, ...]:
                  if mode in spec.modes and (record or spec.role != RECORDING))
 
 
-def graph_params(ms, mode: str, real_time_factor: float = 1.0, supervision: dict | None = None,
+def graph_params(ms, mode: str, real_time_factor: float = 1.0, options: dict | None = None,
                  bag: Path | None = None, specs=NODES):
-    """The parameters of the nodes in `specs`: the mission for all, and each node's own
-    (the recorder writes to `bag`, by default runs/<UTC time>; it stamps on sim
-    time when the simulator is the plant)."""
+    """The parameters of the nodes in `specs`: the mission for all, and to each node
+    those of `mode`, `real_time_factor` and `options` (None: its default) it declares.
+    The recorder writes to `bag` (by default runs/<UTC time>), stamped on sim time
+    when the simulator is the plant."""
     from ..ros.params import GraphParams, mission_parameters
-    own = {SIM.name: {"mode": mode, "real_time_factor": float(real_time_factor)},
-           SUPERVISOR.name: {k: v for k, v in (supervision or {}).items() if v is not None},
-           RECORDER.name: {"bag_path": str(bag or ""), "use_sim_time": mode in SIM.modes}}
-    return GraphParams(mission_parameters(ms), {spec.name: own.get(spec.name, {})
-                                                for spec in specs})
+    given = {"mode": mode, "real_time_factor": float(real_time_factor),
+             **{k: v for k, v in (options or {}).items() if v is not None}}
+    own = {spec.name: {p.name: given[p.name] for p in spec.params if p.name in given}
+           for spec in specs}
+    if RECORDER.name in own:
+        own[RECORDER.name] = {"bag_path": str(bag or ""), "use_sim_time": mode in SIM.modes}
+    return GraphParams(mission_parameters(ms), own)
 
 
 def start_nodes(specs, params_path: Path, domain: int, log_dir: Path) -> Procs:

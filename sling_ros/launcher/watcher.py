@@ -14,15 +14,18 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import ReliabilityPolicy
+from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from ..core.dynamics import SlingState
 from ..core.vocabulary import OUTCOME_TRIPPED, WAITING
 from ..nodes import CONTROLLER, RECORDER, SIM, SUPERVISOR
-from ..ros import names, qos
+from ..ros import convert, names, qos
 from .processes import Procs, RunError, stop_nodes
 
 REPORTS_KEPT = 10  # the recorder's last diagnostics reports
+STATES_KEPT = 10_000  # the plant's latest states, to see that it holds
 
 
 class GraphWatcher:
@@ -30,7 +33,9 @@ class GraphWatcher:
 
     Attributes: summary (the supervisor's last mission summary, a dict, or None),
     phase (the controller's), mode (the supervisor's, None until heard),
-    sim_time (s, the supervisor's mission time), recorder (its last reports).
+    sim_time (s, the supervisor's mission time), recorder (its last reports),
+    simulator (its last report), states (after `watch_states`: the plant's latest
+    states, with the wall time each arrived).
     """
 
     def __init__(self, domain: int, name: str = "sling_run"):
@@ -42,6 +47,8 @@ class GraphWatcher:
         self.summary: dict | None = None
         self.phase, self.mode, self.sim_time = WAITING, None, 0.0
         self.recorder: deque[dict[str, str]] = deque(maxlen=REPORTS_KEPT)
+        self.simulator: dict[str, str] = {}
+        self.states: deque[tuple[float, SlingState]] = deque(maxlen=STATES_KEPT)
         node = self.node
         node.create_subscription(String, names.SUMMARY, self._on_summary, qos.LATCHED)
         node.create_subscription(String, names.PHASE, lambda m: setattr(self, "phase", m.data),
@@ -51,6 +58,7 @@ class GraphWatcher:
         node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self._on_diagnostics,
                                  qos.DIAGNOSTICS)
         self._start = node.create_client(Trigger, names.START)
+        self._abort = node.create_client(Trigger, names.ABORT)
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(node)
 
@@ -76,6 +84,21 @@ class GraphWatcher:
                     self.sim_time = math.nan
             elif status.name.endswith(RECORDER.name):
                 self.recorder.append(values)
+            elif status.name.endswith(SIM.name):
+                self.simulator = values
+
+    def watch_states(self) -> None:
+        """Keep the plant's states from now on (latest sample, best effort: watching
+        never slows the plant down)."""
+        def take(msg):
+            try:
+                self.states.append((time.monotonic(), convert.state_from_message(msg).state))
+            except convert.MessageError:
+                pass  # the supervisor counts and reports bad states
+        self.node.create_subscription(JointState, names.STATE, take, qos.LATEST)
+
+    def states_since(self, wall: float) -> list[SlingState]:
+        return [s for arrived, s in self.states if arrived >= wall]
 
     @property
     def finished(self) -> bool:
@@ -127,7 +150,16 @@ class GraphWatcher:
 
     def start_mission(self, timeout: float = 10.0) -> bool:
         """Call the controller's start service; whether it accepted."""
-        future = self._start.call_async(Trigger.Request())
+        return self._call(self._start, timeout)
+
+    def abort_mission(self, timeout: float = 5.0) -> bool:
+        """Call the supervisor's abort service; whether it accepted."""
+        return self._call(self._abort, timeout)
+
+    def _call(self, client, timeout: float) -> bool:
+        if not client.wait_for_service(timeout_sec=min(timeout, 1.0)):
+            return False
+        future = client.call_async(Trigger.Request())
         self._executor.spin_until_future_complete(future, timeout_sec=timeout)
         return future.done() and future.result().success
 

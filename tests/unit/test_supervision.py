@@ -1,15 +1,12 @@
-"""Supervision from measured state: phase tracking, tension monitor, measured ledger;
+"""Supervision from measured state: phase tracking, mission start, measured ledger;
 and the controller's hold / resume / abort."""
-import math
-
 import pytest
 
 from sling_ros.core.controller import MissionController
 from sling_ros.core.dynamics import SlingState
 from sling_ros.core.phases import PhaseSequence, prepare
 from sling_ros.core.plant import Plant
-from sling_ros.core.supervision import (MeasuredRun, MissionStart, Sample, TensionLimits,
-                                        TensionMonitor)
+from sling_ros.core.supervision import MeasuredRun, MissionStart, Sample
 from sling_ros.core.timebase import nanoseconds, sample_time
 from sling_ros.core.vocabulary import ABORTED, COMPLETE
 from tests.conftest import closed_loop, mission
@@ -57,26 +54,6 @@ def test_tracker_and_measured_summary_equal_the_run(name):
     scale = want["input_energy_J"]
     for key in ("final_kinetic_energy_J", "input_energy_J", "tether_braking_energy_J"):
         assert got[key] == pytest.approx(want[key], abs=1e-6 * scale), key
-
-
-def test_tension_monitor_filters_and_latches():
-    mon = TensionMonitor(TensionLimits(warn=50.0, trip=80.0, filter_time=1.0))
-    assert mon.update(0.0, 10.0) == "ok"
-    assert mon.update(0.1, 500.0) == "warn"  # one spike: filtered to ~57, no trip
-    assert mon.filtered == pytest.approx(10 + (1 - math.exp(-0.1)) * 490)
-    for k in range(2, 20):
-        mon.update(0.1 * k, 10.0)
-    assert mon.level == "ok"
-    for k in range(20, 80):
-        level = mon.update(0.1 * k, 100.0)
-    assert level == "trip"
-    mon.update(9.0, 0.0)
-    assert mon.level == "trip"  # latched
-    mon.reset()
-    assert mon.update(9.1, 0.0) == "ok"
-    assert mon.update(9.2, math.nan) == "ok"  # a NaN sample is ignored
-    with pytest.raises(ValueError, match="trip"):
-        TensionLimits(trip=math.nan)
 
 
 HELD_RATE_TOL = 1e-3  # relative; measured at most 1.1e-4 (Fig. 4: the swing as the reel stops)

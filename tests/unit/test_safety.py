@@ -1,0 +1,147 @@
+"""The safety envelope, the loop's timing and the outcome (core.safety), on the
+missions' own offline runs and on hand-made faults."""
+import math
+
+import pytest
+
+from sling_ros.core.dynamics import SlingState
+from sling_ros.core.phases import PhaseSequence, prepare
+from sling_ros.core.safety import (CommandTiming, Envelope, LatencyHistogram, Prediction,
+                                   Protection, outcome)
+from tests.conftest import SHIPPED, closed_loop, mission
+
+STATE = SlingState(0.0, 3.0, 1.0, 0.0, 0.5, 0.0)  # theta, rate, phi, phi_dot, length, rate
+
+
+def protection(name="lab_tabletop", **given):
+    p = Prediction(prepare(mission(name)))
+    return Protection(Envelope.around(p, **given), p), p
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_the_default_envelope_holds_each_mission_s_own_offline_run(name):
+    """Limits derived from the prediction must not trip on the run they predict,
+    tracking included: a false trip would stop every lockstep mission."""
+    run = closed_loop(name)
+    setup = prepare(mission(name))
+    prot = Protection(Envelope.around(Prediction(setup)), Prediction(setup))
+    tracker = PhaseSequence(setup)
+    s = run.series
+    for k in range(len(s["t"])):
+        state = SlingState(*(s[c][k] for c in ("theta", "theta_dot", "phi", "phi_dot", "length",
+                                              "length_rate")))
+        ph, tau = tracker.update(s["t"][k], state)
+        assert prot.update(s["t"][k], state, s["tension"][k], (ph.name, tau)) is None, k
+    assert prot.level == "ok"
+
+
+def test_the_default_limits_are_the_prediction_s_peaks_with_margins():
+    prot, p = protection()
+    e = prot.envelope
+    assert e.tension_trip == 1.25 * p.peak_tension and e.tension_warn == 1.1 * p.peak_tension
+    assert e.max_hub_rate == 1.1 * p.peak_hub_rate == pytest.approx(6.6)
+    assert e.max_tether_angle == 1.1 * p.peak_tether_angle
+    assert e.min_hub_rate == 0.0 and e.max_tracking_error == 0.1
+    given = Envelope.around(p, tension_trip=math.inf, max_hub_rate=None)
+    assert given.tension_trip == math.inf and given.max_hub_rate == e.max_hub_rate
+    with pytest.raises(TypeError, match="min_hub_rate"):
+        Envelope.around(p, min_hub_rate=-1.0)  # derived only
+
+
+@pytest.mark.parametrize("change, named", [
+    (dict(tension=10.0), "tension 10 N >= trip"),
+    (dict(tension=-0.5), "slack tether"),
+    (dict(theta_dot=7.0), "hub rate 7 rad/s > max_hub_rate"),
+    (dict(theta_dot=-0.1), "hub reversal"),
+    (dict(phi=-6.77), "tether angle -6.77 rad beyond max_tether_angle"),  # wrapped: -388 deg
+])
+def test_each_violation_trips_latched_and_named(change, named):
+    prot, _ = protection()
+    tension = change.pop("tension", 1.0)
+    state = STATE._replace(**change)
+    assert prot.update(0.0, STATE, 1.0) is None and prot.level == "ok"
+    reason = prot.update(0.01, state, tension)
+    assert reason.startswith(named) and prot.reason == reason and prot.level == "trip"
+    assert prot.update(0.02, STATE, 1.0) is None and prot.level == "trip"  # latched
+    prot.reset()
+    assert prot.level == "ok" and prot.reason is None
+
+
+def test_tracking_error_trips_against_the_prediction():
+    """2.5 s into the lab mission's deployment the prediction has reeled ~0.4 m;
+    a tether still at its start length is far off the prediction."""
+    prot, p = protection()
+    setup = prepare(mission("lab_tabletop"))
+    start = setup.initial.state
+    assert p.tracking_error("deployment", 0.0, start) < 1e-3
+    reason = prot.update(3.0, start._replace(length=start.length), 1.0, ("deployment", 2.5))
+    assert reason.startswith("tracking error") and "max_tracking_error 0.1" in reason
+    assert p.tracking_error("aborted", 1.0, start) == 0.0  # never predicted: not tracked
+
+
+def test_the_tension_filter_keeps_a_single_spike_from_tripping():
+    prot, p = protection(tension_filter_time=1.0, tension_trip=80.0, tension_warn=50.0)
+    assert prot.update(0.0, STATE, 10.0) is None
+    assert prot.update(0.1, STATE, 500.0) is None and prot.level == "warn"  # filtered ~57 N
+    assert prot.filtered == pytest.approx(10 + (1 - math.exp(-0.1)) * 490)
+    assert prot.update(0.2, STATE, math.nan) is None  # a NaN sample is ignored
+    for k in range(3, 80):
+        reason = prot.update(0.1 * k, STATE, 100.0) or reason if k > 3 else None
+    assert prot.level == "trip" and reason.startswith("tension")
+
+
+def test_command_timing_latency_misses_and_a_silent_controller():
+    timing = CommandTiming(deadline=0.010, timeout=0.030)
+    ns = 10_000_000  # 10 ms between stamps
+    assert timing.state(0, 0.000) and not timing.state(0, 0.250)  # a re-offer is not new
+    assert timing.command(0, 0.002) == pytest.approx(0.002)
+    timing.state(ns, 0.010)
+    timing.state(2 * ns, 0.020)  # the controller answers only the newest: one never answered
+    assert timing.command(2 * ns, 0.035) == pytest.approx(0.015)  # and that one late
+    assert timing.command(2 * ns, 0.036) is None  # answered already
+    assert timing.misses == 2 and timing.states == 3 and timing.miss_fraction == 2 / 3
+    timing.state(3 * ns, 0.040)
+    assert not timing.silent(0.069) and timing.silent(0.071)
+    assert timing.silent_for(0.071) == pytest.approx(0.031)
+    timing.command(3 * ns, 0.072)
+    assert timing.silent_for(0.1) == 0.0
+    assert timing.command(4 * ns, 0.080) is None  # the answer before its state, here
+    assert timing.state(4 * ns, 0.081) and not timing.silent(1.0)
+    assert timing.misses == 3 and timing.states == 5  # the silent one was late too
+    stats = timing.stats()
+    assert stats["answered"] == 4 and stats["latency_max_ms"] == pytest.approx(32.0)
+    assert 2.0 <= stats["latency_p50_ms"] <= 2.0 * 10 ** 0.05 * 1.0001  # of 0, 2, 15, 32 ms
+
+
+def test_latency_percentiles_are_within_a_bin_of_the_truth():
+    h = LatencyHistogram()
+    values = [1e-3 * (1 + k / 100) for k in range(1000)]  # 1 .. 11 ms, uniform
+    for v in values:
+        h.add(v)
+    for q in (50, 99):
+        true = sorted(values)[int(q / 100 * len(values)) - 1]
+        assert true <= h.percentile(q) <= true * 10 ** 0.05 * 1.0001
+    assert h.max == max(values) and h.percentile(100) == max(values)
+    assert math.isnan(LatencyHistogram().percentile(50))
+
+
+@pytest.mark.parametrize("args, want", [
+    ((True, False, False, False, []), "complete"),
+    ((True, False, False, False, ["trip reset"]), "degraded"),
+    ((False, True, False, False, ["trip"]), "tripped"),
+    ((True, True, True, False, []), "aborted"),
+    ((True, False, False, True, []), "failed"),
+    ((False, False, False, False, []), None),
+])
+def test_outcome(args, want):
+    assert outcome(*args) == want
+
+
+def test_a_hold_is_recognised_from_measured_states_only_when_it_holds():
+    p = Prediction(prepare(mission("lab_tabletop")))
+    held = [STATE._replace(theta_dot=3.0 * (1 + 1e-4 * k)) for k in range(20)]
+    assert p.not_held(held) is None
+    assert p.not_held([]) == "no state measured"
+    assert p.not_held(held + [STATE._replace(length_rate=0.05)]).startswith("the winch still turns")
+    runaway = [STATE._replace(theta_dot=3.0 + 0.1 * k) for k in range(20)]
+    assert p.not_held(runaway) == "the hub rate is not held: 3 -> 4.9 rad/s"
