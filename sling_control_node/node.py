@@ -2,7 +2,8 @@
 MissionController; announces phase changes; obeys the supervisor's mode
 (hold: the safe hold, winch stopped and hub rate held, the schedule's clock
 stopped; abort: the same, for good). Works with the simulator or with real drivers alike: time
-is the state's stamp, the command answers it with the same stamp.
+is the state's stamp, the command answers it with the same stamp; in realtime
+and drivers modes it reads only the latest state (qos.loop_input).
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from sling_ros.core.phases import prepare
 from sling_ros.core.vocabulary import MODE_ABORT, MODE_HOLD, MODE_RUN, WAITING
 from sling_ros.nodes import CONTROLLER
 from sling_ros.ros import convert, names, qos
-from sling_ros.ros.params import declare_mission
+from sling_ros.ros.params import declare_checked, declare_mission
 from sling_ros.ros.runner import run_node
 
 SPEC = CONTROLLER
@@ -28,18 +29,19 @@ class ControlNode(Node):
     def __init__(self):
         super().__init__(SPEC.name)
         self.mission = declare_mission(self)
+        mode = declare_checked(self, SPEC.params)["mode"]
         self.controller = MissionController(prepare(self.mission))
         self.started = False
         self.mode = MODE_RUN
         self.announced = None
         self.sent = 0  # commands published
-        self.cmd_pub = self.create_publisher(JointState, names.COMMAND, qos.STREAM)
+        self.cmd_pub = self.create_publisher(JointState, names.COMMAND, qos.stream(mode))
         self.phase_pub = self.create_publisher(String, names.PHASE, qos.LATCHED)
         # The mode before the state (a hold applies to the state that came with it), both
         # on the hot path (ros.runner): answering the state is the lockstep's critical path.
         self.hot_subscriptions = (
             self.create_subscription(String, names.SUPERVISOR_MODE, self.on_mode, qos.LATCHED),
-            self.create_subscription(JointState, names.STATE, self.on_state, qos.STREAM))
+            self.create_subscription(JointState, names.STATE, self.on_state, qos.loop_input(mode)))
         self.create_service(Trigger, names.START, self.on_start)
         self.announce(WAITING)
 

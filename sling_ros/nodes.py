@@ -47,6 +47,12 @@ COMMAND_TIMEOUT = Param(
     "stale_timeout)", default=None, low=0.0, high_open=True, nullable=True)
 
 
+RUN_MODE = Param("mode", "", "how the plant runs: lockstep waits for each command (every "
+                 "sample read); realtime and drivers keep wall time (the latest sample "
+                 "answered, commands have deadlines)", default=LOCKSTEP, kind=str,
+                 choices=RUN_MODES)
+
+
 def _derived(name: str, unit: str, what: str, rule: str) -> Param:
     """A limit of the safety envelope: null derives it from the offline prediction."""
     return Param(name, unit, f"{what}; null: {rule} (core.safety)", default=None, low=0.0,
@@ -62,15 +68,12 @@ SIM = NodeSpec(
     "the plant: publishes /clock and the sling state, integrates the commands")
 
 CONTROLLER = NodeSpec(
-    "sling_control_node", "sling_control", CONTROL, RUN_MODES, (),
+    "sling_control_node", "sling_control", CONTROL, RUN_MODES, (RUN_MODE,),
     "the scheduled scenario's open-loop laws: state in, commands out")
 
 SUPERVISOR = NodeSpec(
     "sling_supervisor_node", "sling_supervisor", SUPERVISION, RUN_MODES,
-    (Param("mode", "", "how the plant runs: lockstep waits for each command; realtime and "
-           "drivers keep wall time, so a command has a deadline", default=LOCKSTEP, kind=str,
-           choices=RUN_MODES),
-     REAL_TIME_FACTOR, COMMAND_TIMEOUT,
+    (RUN_MODE, REAL_TIME_FACTOR, COMMAND_TIMEOUT,
      Param("command_deadline", "s", "wall time after its state by which a command counts as "
            "on time; null: one control period (control_period / real_time_factor), none in "
            "lockstep", default=None, low=0.0, high_open=True, nullable=True),
@@ -83,7 +86,7 @@ SUPERVISOR = NodeSpec(
      Param("tension_filter_time", "s", "time constant of the tension low-pass filter (sim time)",
            default=0.0, low=0.0, low_open=False),
      _derived("max_hub_rate", "rad/s", "hub rate that trips", "1.1 x the predicted peak"),
-     _derived("max_tether_angle", "rad", "|tether angle| that trips",
+     _derived("max_tether_angle", "rad", "tether angle (either way) that trips",
               "1.1 x the predicted peak"),
      _derived("max_tracking_error", "", "difference from the offline prediction that trips, "
               "as a fraction of its peak hub rate and of final_length", "0.1"),

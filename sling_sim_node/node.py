@@ -4,10 +4,12 @@ topics (msg_docs/interfaces.md).
 
 lockstep: the state of step k waits for the command that answers it (header
 stamp = the state's stamp); only then is the plant advanced one control period.
-realtime: from the first command on, the plant advances with the wall clock x
-real_time_factor, holding the latest command, as hardware does. A command counts
-only if it answers one of the states of the last `command_timeout`; when none
-has come for that long the simulator holds the sling itself (the core's
+realtime: from the first command on, a timer at the control period (of wall
+time: control_period / real_time_factor) advances the plant to each period
+boundary and publishes the state there, holding the latest command, as hardware
+does; how late each tick is (the pacing jitter) is in its diagnostics. A command
+counts only if it answers one of the states of the last `command_timeout`; when
+none has come for that long the simulator holds the sling itself (the core's
 SafeHold: winch stopped, hub rate held), as drives must, until one does.
 """
 from __future__ import annotations
@@ -18,6 +20,7 @@ import time
 from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -26,6 +29,7 @@ from sling_ros.core.controller import SafeHold
 from sling_ros.core.errors import CommandError
 from sling_ros.core.phases import prepare
 from sling_ros.core.plant import Plant
+from sling_ros.core.safety import LatencyHistogram
 from sling_ros.core.timebase import nanoseconds, sample_time
 from sling_ros.core.vocabulary import REALTIME
 from sling_ros.nodes import SIM
@@ -35,7 +39,6 @@ from sling_ros.ros.runner import run_node
 
 SPEC = SIM
 RESEND_PERIOD = 0.25  # s wall: re-offer an unanswered lockstep state (discovery, late peers)
-REALTIME_TICK = 0.005  # s wall between realtime pacing ticks
 MAX_STEPS_PER_TICK = 500  # realtime: beyond this the sim falls behind (and reports it)
 
 
@@ -62,17 +65,18 @@ class SimNode(Node):
         self.watchdog_events = self.stale = 0
         self.rejected = self.clamped = self.published = 0
         self.last_problem = ""
-        self.state_pub = self.create_publisher(JointState, names.STATE, qos.STREAM)
-        self.clock_pub = self.create_publisher(Clock, names.CLOCK, qos.STREAM)
+        self.state_pub = self.create_publisher(JointState, names.STATE, qos.stream(self.mode))
+        self.clock_pub = self.create_publisher(Clock, names.CLOCK, qos.stream(self.mode))
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
-        commands = self.create_subscription(JointState, names.COMMAND, self.on_command, qos.STREAM)
+        commands = self.create_subscription(JointState, names.COMMAND, self.on_command,
+                                            qos.loop_input(self.mode))
         if self.mode != REALTIME:  # lockstep: each command is the critical path (ros.runner)
             self.hot_subscriptions = (commands,)
         self.last_publish = 0.0
-        self.wall0: float | None = None  # realtime: wall time of the first command
+        self.wall0: float | None = None  # realtime: when the pacing timer started
+        self.wall_period = self.dt / self.rtf
+        self.jitter = LatencyHistogram()  # realtime: how late each tick came after its boundary
         self.create_timer(RESEND_PERIOD, self.resend)
-        if self.mode == REALTIME:
-            self.create_timer(REALTIME_TICK, self.pace)
         self.create_timer(1.0, self.report)
         self.publish()
 
@@ -122,8 +126,10 @@ class SimNode(Node):
             else:
                 self.command = (torque, rate)
                 self.last_command_wall = time.monotonic()
-                if self.wall0 is None:
+                if self.wall0 is None:  # the first command: period boundaries from now on
                     self.wall0 = self.last_command_wall
+                    self.create_timer(self.wall_period, self.pace,
+                                      clock=RosClock(clock_type=ClockType.STEADY_TIME))
                 if self.holding:  # commands again: the hold is over
                     self.holding = False
                     self.safe_hold.release()
@@ -140,10 +146,10 @@ class SimNode(Node):
             self.publish()
 
     def pace(self) -> None:
-        if self.wall0 is None:
-            return
+        """A period boundary has passed: advance the plant to it and publish the state."""
         now = time.monotonic()
-        due = int((now - self.wall0) * self.rtf / self.dt)
+        due = int((now - self.wall0) / self.wall_period)
+        self.jitter.add(now - self.wall0 - due * self.wall_period)
         if now - self.last_command_wall > self.command_timeout and not self.holding:
             self.holding = True
             self.watchdog_events += 1
@@ -173,11 +179,15 @@ class SimNode(Node):
                 message += f"; behind the wall clock by {lag:.3f} s of sim time"
         array = DiagnosticArray()
         array.header.stamp = convert.stamp(self.now)
+        pacing = {} if self.mode != REALTIME else {
+            f"pacing_jitter_{q}_ms": f"{1e3 * self.jitter.percentile(n):.4g}"
+            for q, n in (("p50", 50), ("p99", 99), ("max", 100))}
         array.status = [convert.status(self.get_name(), level, message, {
             names.SIM_TIME_KEY: f"{self.now:.9f}", "steps": self.k,
             "published_states": self.published,
             "rejected_commands": self.rejected, "stale_commands": self.stale,
-            "clamped_commands": self.clamped, "watchdog_events": self.watchdog_events})]
+            "clamped_commands": self.clamped, "watchdog_events": self.watchdog_events,
+            **pacing})]
         self.diag_pub.publish(array)
 
 

@@ -78,8 +78,10 @@ class SupervisorNode(Node):
         # whichever states came with it), both on the hot path (ros.runner): every
         # sample of the streams is read, none waits for a full executor turn.
         self.hot_subscriptions = (
-            self.create_subscription(JointState, names.COMMAND, self.on_command, qos.STREAM),
-            self.create_subscription(JointState, names.STATE, self.on_state, qos.STREAM))
+            self.create_subscription(JointState, names.COMMAND, self.on_command,
+                                     qos.stream(opts["mode"])),
+            self.create_subscription(JointState, names.STATE, self.on_state,
+                                     qos.stream(opts["mode"])))
         self.create_subscription(String, names.PHASE, self.on_phase, qos.LATCHED)
         for name, handler in ((names.HOLD, self.on_hold), (names.RESUME, self.on_resume),
                               (names.ABORT, self.on_abort), (names.RESET, self.on_reset)):

@@ -23,6 +23,13 @@ sling_sim:
   ros__parameters:
     mode: "lockstep"
     real_time_factor: 1.0
+sling_control:
+  ros__parameters:
+    mode: "lockstep"
+sling_supervisor:
+  ros__parameters:
+    mode: "lockstep"
+    real_time_factor: 1.0
 sling_recorder:
   ros__parameters:
     bag_path: ""

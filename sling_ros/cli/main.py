@@ -21,7 +21,7 @@ from ..core.errors import SlingError
 from ..core.phases import prepare
 from ..core.simulate import COLUMNS, Run, simulate, simulate_continuous
 from ..core.summary import jsonable
-from ..core.vocabulary import LOCKSTEP, PHASES, RUN_MODES, SIM_MODES
+from ..core.vocabulary import LOCKSTEP, PHASES, RUN_MODES
 
 
 def _mission_args(parser: argparse.ArgumentParser) -> None:
@@ -250,9 +250,9 @@ def cmd_report(args) -> int:
 
 def cmd_params(args) -> int:
     """The ROS params file of a mission (every node, every key resolved)."""
-    from ..launcher.processes import graph_params
+    from ..launcher.processes import graph, graph_params
     ms = load(args)
-    sys.stdout.write(graph_params(ms, args.mode).text())
+    sys.stdout.write(graph_params(ms, args.mode, specs=graph(args.mode, record=True)).text())
     return 0
 
 
@@ -306,7 +306,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_report)
     p = sub.add_parser("params", help="print the ROS params file of a mission (for ros2 run/launch)")
     _mission_args(p)
-    p.add_argument("--mode", choices=SIM_MODES, default=LOCKSTEP)
+    p.add_argument("--mode", choices=RUN_MODES, default=LOCKSTEP)
     p.set_defaults(func=cmd_params)
     return parser
 

@@ -1,12 +1,39 @@
-"""QoS profiles of the interface contract."""
+"""QoS profiles of the interface contract, per run mode (msg_docs/interfaces.md)."""
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-# State, commands and /clock: reliable and keep-all, so a reader that falls behind
-# (the supervisor on a loaded machine, the recorder closing a file) slows the
+from ..core.vocabulary import LOCKSTEP
+
+# Lockstep: state, commands and /clock reliable and keep-all, so a reader that falls
+# behind (the supervisor on a loaded machine, the recorder closing a file) slows the
 # lockstep down instead of losing samples. rclpy's own /clock subscription is
 # best-effort, depth 1, which this profile serves without blocking.
 STREAM = QoSProfile(history=HistoryPolicy.KEEP_ALL,
                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# Realtime and drivers modes: nothing waits for a reader. The writers keep the last
+# STREAM_DEPTH samples for reliable readers that fall behind (the supervisor, the
+# recorder); the loop's own readers (the controller's states, the plant's commands)
+# keep only the newest sample, so each answer is to the current state, never to a
+# backlog (with keep-all, a 1 kHz run once answered states 3.6 s old).
+STREAM_DEPTH = 1000
+REALTIME_STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+LATEST_SAMPLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
+
+
+def stream(mode: str) -> QoSProfile:
+    """The state and command streams' profile for publishers and watchers in `mode`."""
+    return STREAM if mode == LOCKSTEP else REALTIME_STREAM
+
+
+def loop_input(mode: str) -> QoSProfile:
+    """The profile of the loop's own inputs in `mode`: every sample in lockstep, the
+    latest otherwise."""
+    return STREAM if mode == LOCKSTEP else LATEST_SAMPLE
+
+
 # Watching a stream (not part of the loop): the newest sample, best effort, so a slow
 # watcher is never waited for; it matches the reliable publishers of STREAM.
 LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,

@@ -33,7 +33,8 @@ def test_a_frozen_controller_leaves_the_sling_held_by_the_simulator():
     """Without a watchdog the simulator integrates the last command on and on: the
     winch goes on reeling out and the hub on accelerating. With it, within its
     timeout (3 control periods, 30 ms here) the plant's own states show the winch
-    stopped and the hub held at its rate; after SIGCONT the mission goes on."""
+    stopped and the hub held at its rate; the supervisor trips on the silent
+    controller, so after SIGCONT the sling stays held."""
     ms = mission("lab_tabletop")
     specs = (SIM, CONTROLLER, SUPERVISOR)
     with ros_domain(None) as domain, tempfile.TemporaryDirectory(prefix="sling-fault-") as tmp:
@@ -71,10 +72,20 @@ def test_a_frozen_controller_leaves_the_sling_held_by_the_simulator():
             rate = held[0].state.theta_dot
             assert rate > 2.9  # the deployment rate (3 rad/s), not dragged down
             assert all(s.state.theta_dot == pytest.approx(rate, rel=1e-3) for s in held)
-            # commands again: the mission goes on to its end
-            wait(watcher, lambda: watcher.finished, 60.0, "the mission's summary")
-            assert watcher.summary["completed"]
-            assert states[-1][1].state.length == pytest.approx(ms.final_length, rel=1e-6)
+            # the supervisor saw the state go unanswered: a trip, named, and the hold
+            wait(watcher, lambda: watcher.finished, 30.0, "the supervisor's summary")
+            summary = watcher.summary
+            assert summary["outcome"] == "tripped" and summary["held"]
+            assert summary["violations"][0].startswith("controller silent: a state unanswered")
+            # commands again, but a controller that went silent is not trusted until an
+            # operator resumes: it obeys the supervisor's hold, the sling stays held
+            resumed = time.monotonic()
+            wait(watcher, lambda: time.monotonic() > resumed + 1.0, 5.0, "a second")
+            after = [s for wall, s in states if wall > resumed + 0.2]
+            assert len(after) > 50
+            assert all(s.state.length_rate == 0.0 for s in after)
+            assert after[-1].state.length == held[-1].state.length
+            assert all(s.state.theta_dot == pytest.approx(rate, rel=1e-3) for s in after)
         finally:
             watcher.close()
             codes = stop_nodes(procs)

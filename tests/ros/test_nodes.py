@@ -256,7 +256,7 @@ def test_supervisor_flags_phase_disagreement_and_stale_state(ros):
         ex.remove_node(sim)  # the state stops
         sim.destroy_node()
         spin_until(ex, lambda: supervisor_status(op).level == DiagnosticStatus.STALE)
-        assert supervisor_status(op).message == "no state received"
+        assert supervisor_status(op).message.startswith("plant silent: no new state for ")
     finally:
         for n in (ctrl, sup, op):
             n.destroy_node()

@@ -197,7 +197,8 @@ def test_installed_launch_file_starts_every_node(built, monkeypatch):
                 assert value.name == "mode"
             else:  # use_sim_time: in the modes the simulator runs in
                 assert evaluate(value) == {m: m in SIM.modes for m in RUN_MODES}
-    assert sum(1 for n in nodes if any("mode" in d for d in n["parameters"][1:])) == 1
+    assert sum(1 for n in nodes if any("mode" in d for d in n["parameters"][1:])) == sum(
+        1 for spec_ in NODES if spec_.param("mode")) >= 3  # the plant, controller, supervisor
     # mode:=drivers leaves out the simulator and nothing else
     conditional = {n["executable"]: n["condition"] for n in nodes if n["condition"] is not None}
     assert list(conditional) == [SIM.executable]

@@ -88,10 +88,16 @@ def test_lockstep_power_constrained_fig6():
 
 
 def test_realtime_run_completes_a_lab_mission():
-    code, result = sling_run("lab_tabletop", "--mode", "realtime", "--real-time-factor", "5",
-                             timeout=120.0)
-    assert code == 0 and result["outcome"] == "complete" and result["mode"] == "realtime"
+    """At 100 Hz on the wall clock. Idle it completes; a loaded machine may make
+    commands late, and then the run must say so: degraded, with the violations."""
+    code, result = sling_run("lab_tabletop", "--mode", "realtime", timeout=120.0)
+    assert result["mode"] == "realtime" and result["completed"]
+    assert (code, result["outcome"], bool(result["violations"])) in (
+        (0, "complete", False), (4, "degraded", True)), result["violations"]
     assert set(result["node_exit_codes"].values()) == {0}, result.get("node_logs")
+    timing = result["timing"]
+    assert abs(timing["states"] - result["steps"]) <= 1  # those after the first answered one
+    assert timing["command_deadline_ms"] == 10.0
     assert [p["name"] for p in result["phases"]] == ["initial_spin", "deployment", "final_spin"]
     assert result["final_length_m"] == pytest.approx(1.0, rel=1e-6)
     # commands held across late wall-clock ticks make it differ from lockstep, but not much
@@ -107,13 +113,14 @@ def test_a_tension_trip_holds_or_aborts_and_every_process_exits_cleanly(action):
     assert code == 1
     assert set(result["node_exit_codes"].values()) == {0}, result.get("node_logs")
     events = [e["event"] for e in result["events"]]
-    assert any(e.startswith("tension trip") for e in events)
+    assert any(e.startswith("trip: tension ") for e in events)
+    assert result["violations"][0].startswith("tension ")
     if action == "hold":
         assert result["outcome"] == "tripped" and result["held"]
         assert any(e.startswith("sling held: winch stopped, hub at ") for e in events)
     else:
         assert result["outcome"] == "aborted"
-        assert "mode abort: tension trip" in events
+        assert "mode abort: trip" in events
 
 
 def explicit_domain() -> int:
@@ -134,7 +141,7 @@ def test_motor_drivers_replace_the_simulator(tmp_path):
     controller, supervisor and recorder run against it unchanged and leave it running."""
     domain = explicit_domain()
     params = tmp_path / "drivers.params.yaml"
-    params.write_text(graph_params(mission("lab_tabletop"), "realtime", 5.0, specs=(SIM,)).text())
+    params.write_text(graph_params(mission("lab_tabletop"), "realtime", 1.0, specs=(SIM,)).text())
     drivers = subprocess.Popen([executable(SIM.executable), "--ros-args", "--params-file",
                                 str(params)], env=node_environment(domain),
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -142,8 +149,14 @@ def test_motor_drivers_replace_the_simulator(tmp_path):
         started = time.time()
         code, result = sling_run("lab_tabletop", "--mode", "drivers", "--domain", str(domain),
                                  "--runs-dir", str(tmp_path / "runs"), timeout=120.0)
-        assert code == 0 and result["outcome"] == "complete" and result["mode"] == "drivers"
+        assert result["mode"] == "drivers" and result["completed"]
+        assert (code, result["outcome"], bool(result["violations"])) in (
+            (0, "complete", False), (4, "degraded", True)), result["violations"]
         assert result["ros_domain_id"] == domain
+        # `sling run` saw the drivers hold the final state once it had stopped the controller
+        hold = result["drivers_hold"]
+        assert hold["why_not"] is None and hold["states"] > 10
+        assert hold["hub_rate_rad_s"] == pytest.approx(6.0, rel=0.01) and hold["winch_rate_m_s"] == 0
         assert result["node_exit_codes"] == {
             CONTROLLER.executable: 0, SUPERVISOR.executable: 0, RECORDER.executable: 0}
         assert drivers.poll() is None  # not started by `sling run`, not stopped by it
@@ -171,10 +184,9 @@ def test_motor_drivers_replace_the_simulator(tmp_path):
         after = drivers_states(domain, seconds=2.0)
         assert len(after) > 50
         assert all(s.state.length_rate == 0.0 for s in after)
-        held = after[0].state.theta_dot  # the rate when commands stopped, held steady
-        # (realtime at 5x on a loaded machine leaves it anywhere in 4.2-6.8 rad/s, seen:
-        # its commands come late; a runaway grew on, 6 -> 12.9 rad/s in 8 s)
-        assert 0.0 < held < 1.25 * 6.0
+        held = after[0].state.theta_dot  # the final rate, held steady (a runaway on the
+        # last command once grew on, 6 -> 12.9 rad/s in 8 s)
+        assert held == pytest.approx(6.0, rel=0.01)
         assert all(s.state.theta_dot == pytest.approx(held, rel=1e-4) for s in after)
     finally:
         drivers.send_signal(signal.SIGINT)
