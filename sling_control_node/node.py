@@ -1,9 +1,13 @@
 """sling_control_node: one command per state message, from the core's
 MissionController; announces phase changes; obeys the supervisor's mode
 (hold: the safe hold, winch stopped and hub rate held, the schedule's clock
-stopped; abort: the same, for good). Works with the simulator or with real drivers alike: time
+stopped; abort: the same, for good; after a stall of its own, the same hold until
+the supervisor's next mode message says whether it tripped). Works with the simulator or with real drivers alike: time
 is the state's stamp, the command answers it with the same stamp; in realtime
-and drivers modes it reads only the latest state (qos.loop_input).
+and drivers modes it reads only the latest state (qos.loop_input). It answers
+only states of increasing stamps, and only while the plant alone publishes
+them (ros.guard): the simulator, or in drivers mode the one node publishing
+states when the mission starts.
 """
 from __future__ import annotations
 
@@ -16,9 +20,11 @@ from std_srvs.srv import Trigger
 
 from sling_ros.core.controller import MissionController
 from sling_ros.core.phases import prepare
-from sling_ros.core.vocabulary import MODE_ABORT, MODE_HOLD, MODE_RUN, WAITING
-from sling_ros.nodes import CONTROLLER
+from sling_ros.core.timebase import nanoseconds
+from sling_ros.core.vocabulary import DRIVERS, MODE_ABORT, MODE_HOLD, MODE_RUN, WAITING
+from sling_ros.nodes import CONTROLLER, SIM
 from sling_ros.ros import convert, names, qos
+from sling_ros.ros.guard import PublisherGuard
 from sling_ros.ros.params import declare_checked, declare_mission
 from sling_ros.ros.runner import run_node
 
@@ -29,10 +35,20 @@ class ControlNode(Node):
     def __init__(self):
         super().__init__(SPEC.name)
         self.mission = declare_mission(self)
-        mode = declare_checked(self, SPEC.params)["mode"]
+        opts = declare_checked(self, SPEC.params)
+        self.mode_of_run = mode = opts["mode"]
         self.controller = MissionController(prepare(self.mission))
         self.started = False
         self.mode = MODE_RUN
+        self.modes_heard = 0  # the supervisor's mode messages (it repeats its mode at 2 Hz)
+        # A gap between answered states longer than the command timeout (in sim time)
+        # means this controller stalled (or the plant did): the supervisor may have
+        # tripped meanwhile, its hold not here yet. Hold until its next mode message.
+        dt = self.mission.control_period
+        gap = opts["command_timeout"] * opts["real_time_factor"] if opts["command_timeout"] \
+            else 3.0 * dt
+        self.stall_gap_ns = nanoseconds(gap)
+        self.stalled_at: int | None = None  # modes_heard when a stall was found
         self.announced = None
         self.sent = 0  # commands published
         self.cmd_pub = self.create_publisher(JointState, names.COMMAND, qos.stream(mode))
@@ -43,6 +59,9 @@ class ControlNode(Node):
             self.create_subscription(String, names.SUPERVISOR_MODE, self.on_mode, qos.LATCHED),
             self.create_subscription(JointState, names.STATE, self.on_state, qos.loop_input(mode)))
         self.create_service(Trigger, names.START, self.on_start)
+        # the plant: the simulator, or in drivers mode the node publishing states at the start
+        self.plant = PublisherGuard(self, names.STATE, None if mode == DRIVERS else {SIM.name})
+        self.last_stamp = -1  # ns: the newest state answered
         self.announce(WAITING)
 
     def announce(self, phase: str) -> None:
@@ -52,8 +71,20 @@ class ControlNode(Node):
             self.get_logger().info(f"phase: {phase}")
 
     def on_start(self, request, response):
-        response.success = not self.started
-        response.message = "mission started" if not self.started else "already started"
+        if self.started:
+            response.success, response.message = False, "already started"
+            return response
+        if self.mode_of_run == DRIVERS:
+            plant = self.plant.expect_current()
+            if len(plant) != 1:
+                response.success = False
+                response.message = (f"the plant must be one node publishing {self.plant.topic}; "
+                                    f"found: {', '.join(plant) or 'none'}")
+                return response
+        if self.plant.foreign():
+            response.success, response.message = False, self.plant.describe()
+            return response
+        response.success, response.message = True, "mission started"
         # The first command answers the next state, not one seen before the start: that
         # one may predate the recorder (and the supervisor) having matched the plant,
         # and the mission would start from a state missing from their account. The
@@ -63,6 +94,7 @@ class ControlNode(Node):
 
     def on_mode(self, msg: String) -> None:
         self.mode = msg.data
+        self.modes_heard += 1
 
     def on_state(self, msg: JointState) -> None:
         if not self.started:
@@ -73,10 +105,25 @@ class ControlNode(Node):
             self.get_logger().error(f"state ignored, no command sent: {exc}",
                                     throttle_duration_sec=1.0)
             return
+        if self.plant.foreign():  # none can be trusted: no command (the plant's watchdog holds)
+            self.get_logger().error(f"state ignored, no command sent: {self.plant.describe()}",
+                                    throttle_duration_sec=1.0)
+            return
+        if sample.stamp_ns < self.last_stamp:
+            self.get_logger().error(f"state ignored: stamped {sample.stamp_ns / 1e9:.9f} s, "
+                                    "before the last answered one", throttle_duration_sec=1.0)
+            return
+        if self.last_stamp >= 0 and sample.stamp_ns - self.last_stamp > self.stall_gap_ns:
+            self.stalled_at = self.modes_heard
+            self.get_logger().warn(f"{(sample.stamp_ns - self.last_stamp) / 1e9:.3g} s since the "
+                                   "last answered state: holding until the supervisor's next mode")
+        self.last_stamp = sample.stamp_ns
+        if self.stalled_at is not None and self.modes_heard > self.stalled_at:
+            self.stalled_at = None  # the supervisor has spoken since
         ctrl, t = self.controller, sample.t
         if self.mode == MODE_ABORT:
             ctrl.abort(t)
-        elif self.mode == MODE_HOLD:
+        elif self.mode == MODE_HOLD or self.stalled_at is not None:
             ctrl.hold(t)
         else:
             ctrl.resume(t)

@@ -68,7 +68,8 @@ SIM = NodeSpec(
     "the plant: publishes /clock and the sling state, integrates the commands")
 
 CONTROLLER = NodeSpec(
-    "sling_control_node", "sling_control", CONTROL, RUN_MODES, (RUN_MODE,),
+    "sling_control_node", "sling_control", CONTROL, RUN_MODES,
+    (RUN_MODE, REAL_TIME_FACTOR, COMMAND_TIMEOUT),
     "the scheduled scenario's open-loop laws: state in, commands out")
 
 SUPERVISOR = NodeSpec(

@@ -11,6 +11,8 @@ does; how late each tick is (the pacing jitter) is in its diagnostics. A command
 counts only if it answers one of the states of the last `command_timeout`; when
 none has come for that long the simulator holds the sling itself (the core's
 SafeHold: winch stopped, hub rate held), as drives must, until one does.
+In every mode it applies commands only while the controller alone publishes
+them (ros.guard).
 """
 from __future__ import annotations
 
@@ -32,8 +34,9 @@ from sling_ros.core.plant import Plant
 from sling_ros.core.safety import LatencyHistogram
 from sling_ros.core.timebase import nanoseconds, sample_time
 from sling_ros.core.vocabulary import REALTIME
-from sling_ros.nodes import SIM
+from sling_ros.nodes import CONTROLLER, SIM
 from sling_ros.ros import convert, names, qos
+from sling_ros.ros.guard import PublisherGuard
 from sling_ros.ros.params import declare_checked, declare_mission
 from sling_ros.ros.runner import run_node
 
@@ -72,6 +75,8 @@ class SimNode(Node):
                                             qos.loop_input(self.mode))
         if self.mode != REALTIME:  # lockstep: each command is the critical path (ros.runner)
             self.hot_subscriptions = (commands,)
+        self.commanders = PublisherGuard(self, names.COMMAND, {CONTROLLER.name})
+        self.foreign = 0  # commands refused while a foreign node published commands
         self.last_publish = 0.0
         self.wall0: float | None = None  # realtime: when the pacing timer started
         self.wall_period = self.dt / self.rtf
@@ -108,6 +113,10 @@ class SimNode(Node):
         return True
 
     def on_command(self, msg: JointState) -> None:
+        if self.commanders.foreign():  # no command can be trusted: none is applied
+            self.foreign += 1
+            self.last_problem = f"commands refused: {self.commanders.describe()}"
+            return
         try:
             stamp_ns, torque, rate = convert.command_from_message(msg)
         except convert.MessageError as exc:
@@ -168,6 +177,10 @@ class SimNode(Node):
         if self.rejected or self.clamped or self.stale:
             level = DiagnosticStatus.WARN
             message += f"; {self.last_problem}"
+        if self.commanders.foreign():
+            level = DiagnosticStatus.ERROR
+            message += f"; commands refused: {self.commanders.describe()}"
+        self.commanders.refresh()
         if self.holding:
             level = DiagnosticStatus.ERROR
             message += (f"; no valid command for {self.command_timeout:g} s: holding the sling "
@@ -187,6 +200,7 @@ class SimNode(Node):
             "published_states": self.published,
             "rejected_commands": self.rejected, "stale_commands": self.stale,
             "clamped_commands": self.clamped, "watchdog_events": self.watchdog_events,
+            "foreign_commands": self.foreign,
             **pacing})]
         self.diag_pub.publish(array)
 

@@ -4,7 +4,8 @@ controller's); holds the measured state in the safety envelope (core.safety:
 tension, slack, hub rate and reversal, tether angle, tracking of the offline
 prediction; limits from that prediction unless given) with a latched trip that
 holds or aborts until reset; times the loop (state->command latency, deadline
-misses, a silent controller trips, a silent plant fails the mission); publishes
+misses, a silent controller trips, a silent plant fails the mission); trips on a
+foreign publisher of the state or command stream (ros.guard); publishes
 /diagnostics (OK / WARN / ERROR, STALE when no new state comes) and, at the end,
 the mission summary with its outcome. Its account begins with the state the
 controller's first command answers.
@@ -28,11 +29,12 @@ from sling_ros.core.safety import (LIMITS, CommandTiming, Envelope, Prediction, 
                                    outcome)
 from sling_ros.core.summary import jsonable
 from sling_ros.core.supervision import MeasuredRun, MissionStart
-from sling_ros.core.vocabulary import (ABORTED, COMPLETE, LOCKSTEP, MODE_ABORT, MODE_HOLD,
-                                       MODE_RUN, OUTCOME_TRIPPED,
-                                       PROTECTION_TRIP, PROTECTION_WARN, WAITING)
-from sling_ros.nodes import SUPERVISOR
+from sling_ros.core.vocabulary import (ABORTED, COMPLETE, DRIVERS, LOCKSTEP, MODE_ABORT,
+                                       MODE_HOLD, MODE_RUN, OUTCOME_TRIPPED, PROTECTION_TRIP,
+                                       PROTECTION_WARN, WAITING)
+from sling_ros.nodes import CONTROLLER, SIM, SUPERVISOR
 from sling_ros.ros import convert, names, qos
+from sling_ros.ros.guard import PublisherGuard
 from sling_ros.ros.params import declare_checked, declare_mission
 from sling_ros.ros.runner import run_node
 
@@ -82,6 +84,10 @@ class SupervisorNode(Node):
                                      qos.stream(opts["mode"])),
             self.create_subscription(JointState, names.STATE, self.on_state,
                                      qos.stream(opts["mode"])))
+        # who publishes the loop's streams (ros.guard): a foreign publisher trips
+        self.stream_guards = (PublisherGuard(self, names.STATE,
+                                      None if opts["mode"] == DRIVERS else {SIM.name}),
+                       PublisherGuard(self, names.COMMAND, {CONTROLLER.name}))
         self.create_subscription(String, names.PHASE, self.on_phase, qos.LATCHED)
         for name, handler in ((names.HOLD, self.on_hold), (names.RESUME, self.on_resume),
                               (names.ABORT, self.on_abort), (names.RESET, self.on_reset)):
@@ -137,8 +143,11 @@ class SupervisorNode(Node):
 
     def on_reset(self, request, response):
         was = self.protection.reason
+        if was is None:
+            response.success, response.message = False, "no trip latched"
+            return response
         self.protection.reset()
-        self.event(f"reset (trip was: {was or 'none'})")
+        self.event(f"reset (trip was: {was})")
         response.success, response.message = True, f"trip cleared; mode stays {self.mode}"
         return response
 
@@ -150,8 +159,11 @@ class SupervisorNode(Node):
         stamp = convert.stamp_ns(msg.header.stamp)
         self.timing.command(stamp, time.monotonic())
         if not self.start.started:  # the first command: the mission starts at its state
+            if self.stream_guards[0].expected is None:
+                self.stream_guards[0].expect_current()  # drivers mode: the plant is who publishes now
             for sample in self.start.begin(stamp):
                 self.take(sample)
+        self.check_publishers()
 
     def on_state(self, msg: JointState) -> None:
         try:
@@ -167,7 +179,19 @@ class SupervisorNode(Node):
             self.last_new_state_wall = wall
         for ready in self.start.add(sample):
             self.take(ready)
+        self.check_publishers()
         self.check_liveness(wall)
+
+    def check_publishers(self) -> None:
+        """A foreign publisher on the state or command stream trips: none of their
+        messages can be trusted (ros.guard)."""
+        if self.summary_sent or not self.start.started or self.protection.tripped_at is not None:
+            return
+        for guard in self.stream_guards:
+            if guard.foreign():
+                self.protection.trip(self.sim_time, guard.describe())
+                self.trip(guard.describe())
+                return
 
     def check_liveness(self, wall: float) -> None:
         """A silent controller trips; a plant without a new state is lost."""
@@ -264,6 +288,10 @@ class SupervisorNode(Node):
     # ------------------------------------------------------------ diagnostics
     def publish_diagnostics(self) -> None:
         wall = time.monotonic()
+        self.mode_pub.publish(String(data=self.mode))  # repeated: a stalled controller waits on it
+        for guard in self.stream_guards:
+            guard.refresh()
+        self.check_publishers()
         self.check_liveness(wall)
         level, message = DiagnosticStatus.OK, "ok"
         if self.last_new_state_wall is None or (wall - self.last_new_state_wall

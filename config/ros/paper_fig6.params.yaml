@@ -26,6 +26,7 @@ sling_sim:
 sling_control:
   ros__parameters:
     mode: "lockstep"
+    real_time_factor: 1.0
 sling_supervisor:
   ros__parameters:
     mode: "lockstep"

@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 from sling_ros.launcher.processes import graph_params as launcher_params, ros_domain
 from sling_ros.core.config import SCHEMA
 from sling_ros.core.errors import ConfigError
-from sling_ros.nodes import NODES
+from sling_ros.nodes import CONTROLLER, NODES
 from sling_ros.ros import convert, names, qos
 from sling_recorder_node.node import RecorderNode
 from sling_supervisor_node.node import SupervisorNode
@@ -124,10 +124,11 @@ def test_a_bad_node_parameter_names_itself(ros):
 
 
 class Probe(Node):
-    """A stand-in controller: sends chosen commands, records the states it gets."""
+    """A stand-in controller (by its name: the simulator obeys only the controller):
+    sends chosen commands, records the states it gets."""
 
     def __init__(self):
-        super().__init__("probe")
+        super().__init__(CONTROLLER.name)
         self.states: list[JointState] = []
         self.pub = self.create_publisher(JointState, names.COMMAND, qos.STREAM)
         self.create_subscription(JointState, names.STATE, self.states.append, qos.STREAM)

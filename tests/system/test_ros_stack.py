@@ -168,12 +168,12 @@ def test_motor_drivers_replace_the_simulator(tmp_path):
         commands = [m for topic, _, m in messages if topic == "/sling/joint_commands"]
         answered = sorted(c.header.stamp.sec * 10**9 + c.header.stamp.nanosec for c in commands)
         assert set(answered) <= states  # the first answered state too: it followed the start
-        # every state from the first answered one on was answered, each command recorded:
-        # no gap (the controller may not have answered the last few states before it
-        # was stopped, in realtime on a loaded machine)
+        # the controller answers the newest state (latest-sample QoS): a state may be
+        # skipped when a newer one is there first, and the supervisor counts it as a miss
+        assert answered == sorted(set(answered))  # each answered once, in order
         ordered = sorted(states)
-        first = ordered.index(answered[0])
-        assert answered == ordered[first:first + len(answered)]
+        span = ordered[ordered.index(answered[0]):ordered.index(answered[-1]) + 1]
+        assert len(answered) >= 0.9 * len(span), (len(answered), len(span))
         assert len(answered) >= 0.95 * result["steps"]
         # no simulator of ours: the bag is stamped on the wall clock, during the run
         ended = time.time()
