@@ -93,36 +93,56 @@ def new_run_dir(runs: Path, scenario: str) -> Path:
 def _terminate(signum, frame):
     # SIGTERM ends `sling run` like Ctrl-C: the mission aborted, the plant left safe,
     # the nodes stopped, nothing orphaned; further signals wait for that to finish
+    _ignore_signals()
+    raise KeyboardInterrupt
+
+
+def _ignore_signals() -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
-    raise KeyboardInterrupt
 
 
 def run_mission(ms: Mission, opts: RunOptions, progress: Callable[[float, str], None]
                 ) -> tuple[int, dict]:
     """Start the graph, run one mission, leave the plant safe; return (exit code,
     result). The result has an `outcome` once the mission started, an `error` when
-    it did not end as planned."""
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, _terminate)
+    it did not end as planned. SIGINT and SIGTERM abort the mission; once it is
+    over they are ignored until the nodes are stopped and the result written."""
+    before = {sig: signal.signal(sig, _terminate) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return _run(ms, opts, progress)
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
+
+
+def _run(ms: Mission, opts: RunOptions, progress) -> tuple[int, dict]:
     if opts.mode == DRIVERS and opts.domain is None:
         return EXIT_STARTUP, {"error": "--mode drivers needs --domain: the ROS domain the "
                                        "motor drivers are on"}
     run_dir = bag = None
-    if opts.record:
-        run_dir = new_run_dir(Path(opts.runs_dir), ms.scenario)
-        (run_dir / "mission.yaml").write_text(yaml.safe_dump(ms.to_dict(), sort_keys=False))
-        bag = run_dir / "bag"
     specs = graph(opts.mode, opts.record)
     with ros_domain(opts.domain) as domain, tempfile.TemporaryDirectory(prefix="sling-run-") as tmp:
-        logs = Path(run_dir or tmp)
-        params_path = logs / "params.yaml"
-        params_path.write_text(graph_params(ms, opts.mode, opts.real_time_factor,
-                                            opts.node_options, bag, specs).text())
-        procs = start_nodes(specs, params_path, domain, logs)
+        try:
+            if opts.record:
+                run_dir = new_run_dir(Path(opts.runs_dir), ms.scenario)
+                (run_dir / "mission.yaml").write_text(yaml.safe_dump(ms.to_dict(),
+                                                                     sort_keys=False))
+                bag = run_dir / "bag"
+            logs = Path(run_dir or tmp)
+            params_path = logs / "params.yaml"
+            params_path.write_text(graph_params(ms, opts.mode, opts.real_time_factor,
+                                                opts.node_options, bag, specs).text())
+            procs = start_nodes(specs, params_path, domain, logs)
+        except OSError as exc:
+            raise RunError(f"cannot write the run's files: {exc}") from None
         try:
             code, result = _follow(ms, domain, procs, opts, progress)
+        except KeyboardInterrupt:  # before the watcher could abort: the nodes stop now
+            code, result = EXIT_CODES[OUTCOME_ABORTED], {"outcome": OUTCOME_ABORTED,
+                                                         "error": "interrupted"}
         finally:
+            _ignore_signals()  # the plant is safe; stopping and writing are bounded
             codes = stop_nodes(procs)
         result.update(mode=opts.mode, ros_domain_id=domain, node_exit_codes=codes)
         killed = [n for n, c in codes.items() if c == -signal.SIGKILL]
@@ -130,12 +150,23 @@ def run_mission(ms: Mission, opts: RunOptions, progress: Callable[[float, str], 
             result["killed_after_grace"] = killed
         failed = [n for n, c in codes.items() if c != 0]  # killed, or ended by an error
         if code == EXIT_STARTUP or failed:
-            result["node_logs"] = {n: (logs / f"{n}.log").read_text()[-LOG_TAIL:] for n, _ in procs
+            result["node_logs"] = {n: _tail(logs / f"{n}.log") for n, _ in procs
                                    if code == EXIT_STARTUP or n in failed}
         if run_dir is not None:
             result.update(run_dir=str(run_dir), bag_path=str(bag))
-            (run_dir / "summary.json").write_text(json.dumps(jsonable(result), indent=2))
+            try:
+                (run_dir / "summary.json").write_text(json.dumps(jsonable(result), indent=2))
+            except OSError as exc:  # a full disk: the result is still printed
+                result["error"] = "; ".join(filter(None, (result.get("error"), (
+                    f"summary.json not written: {exc}"))))
         return code, result
+
+
+def _tail(path: Path) -> str:
+    try:
+        return path.read_text(errors="replace")[-LOG_TAIL:]
+    except OSError as exc:
+        return f"(log unreadable: {exc})"
 
 
 def _follow(ms: Mission, domain: int, procs, opts: RunOptions, progress) -> tuple[int, dict]:
@@ -159,6 +190,10 @@ def _follow(ms: Mission, domain: int, procs, opts: RunOptions, progress) -> tupl
             error, code = _mission(watcher, procs, started + opts.timeout, progress)
         except KeyboardInterrupt:
             error = "interrupted: the mission was aborted"
+        _ignore_signals()  # the mission is over: leaving the plant safe is bounded
+        # the simulator's watchdog as reported by now (1 Hz): in drivers mode it fires
+        # once more, rightly, when the controller is stopped below
+        watchdog = int(watcher.simulator.get("watchdog_events", 0))
         if error and not any(n == SUPERVISOR.executable for n, _ in dead(procs)):
             watcher.abort_mission()  # the controller holds the sling; the supervisor sums up
             _wait(watcher, lambda: watcher.finished, ABORT_WAIT)
@@ -178,7 +213,6 @@ def _follow(ms: Mission, domain: int, procs, opts: RunOptions, progress) -> tupl
         if RECORDER.executable in running and not lost:
             watcher.drain(procs, DRAIN_TIMEOUT)
         violations = list(result.get("violations", []))
-        watchdog = int(watcher.simulator.get("watchdog_events", 0))
         if watchdog:
             violations.append(f"the simulator's command watchdog fired {watchdog} time(s)")
         result["violations"] = violations
@@ -206,9 +240,13 @@ def _start(watcher: GraphWatcher, procs, ours: set[str], opts: RunOptions) -> st
         if time.monotonic() > deadline:
             return (f"the graph did not come up on ROS domain {watcher.domain} within "
                     f"{opts.startup_timeout:g} s; missing: {', '.join(missing)}")
-    if not watcher.start_mission():
-        return "the controller did not accept the start request"
-    return None
+    while True:  # the controller may not have discovered the plant yet: it says so
+        accepted, message = watcher.start_mission()
+        if accepted:
+            return None
+        if time.monotonic() > deadline:
+            return f"the controller did not accept the start request: {message}"
+        watcher.spin(0.2)
 
 
 def _mission(watcher: GraphWatcher, procs, deadline: float, progress

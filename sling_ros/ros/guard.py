@@ -12,6 +12,9 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
+RMW_UNKNOWN = "_NODE_NAME_UNKNOWN_"  # a publisher discovered before its node's name
+UNNAMED = "a node not yet named by discovery"
+
 
 class PublisherGuard:
     """The publishers on `topic` seen from `node`, against the `expected` node
@@ -26,7 +29,8 @@ class PublisherGuard:
 
     def publishers(self) -> list[str]:
         """The names of the nodes publishing on the topic (one per publisher)."""
-        return sorted(i.node_name for i in self.node.get_publishers_info_by_topic(self.topic))
+        return sorted(UNNAMED if i.node_name == RMW_UNKNOWN else i.node_name
+                      for i in self.node.get_publishers_info_by_topic(self.topic))
 
     def expect_current(self) -> list[str]:
         """Take the current publishers as the expected ones (drivers mode: the plant

@@ -52,7 +52,7 @@ def test_a_frozen_controller_leaves_the_sling_held_by_the_simulator():
         try:
             wait(watcher, lambda: not watcher.missing({s.name for s in specs}, False), 30.0,
                  "the graph")
-            assert watcher.start_mission()
+            assert watcher.start_mission()[0]
             wait(watcher, lambda: states and states[-1][1].state.length > 0.2, 30.0, "deploying")
             frozen_at = time.monotonic()
             controller.send_signal(signal.SIGSTOP)

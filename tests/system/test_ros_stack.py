@@ -13,25 +13,18 @@ from pathlib import Path
 
 import pytest
 
-from sling_ros.launcher.processes import (DOMAINS, RunError, executable, graph_params,
-                                         node_environment, ros_domain)
 from sling_ros.core.config import load_mission
-from sling_ros.nodes import CONTROLLER, RECORDER, SIM, SUPERVISOR
+from sling_ros.nodes import CONTROLLER, RECORDER, SUPERVISOR
 from tests.conftest import CONFIG, closed_loop, mission
 from tests.ros.test_nodes import read_bag
+from tests.processes import SLING, Probe, assert_held, drivers, explicit_domain, sling_run
 from tests.rosbag2_format import check_bag
 
-SLING = str(Path(sys.executable).parent / "sling")
 
-
-def sling_run(config: str, *args: str, timeout: float = 300.0) -> tuple[int, dict]:
-    if "--runs-dir" not in args:
-        args = ("--no-record", *args)
-    out = subprocess.run([SLING, "run", "--config", str(CONFIG / f"{config}.yaml"), "--json",
-                          "--timeout", str(timeout - 30), *args],
-                         capture_output=True, text=True, timeout=timeout)
-    assert out.stdout, out.stderr
-    return out.returncode, json.loads(out.stdout)
+# On two loaded cores a controller stalls for 40 ms now and then: the default silent-
+# controller trip (3 periods, tests/faults/test_watchdog.py) would end a run that is
+# about something else; a late command still counts as a deadline miss (degraded).
+SLOW_CONTROLLER_ALLOWED = ("--command-timeout", "0.5")
 
 
 def assert_same_as_offline(result: dict, name: str):
@@ -90,7 +83,8 @@ def test_lockstep_power_constrained_fig6():
 def test_realtime_run_completes_a_lab_mission():
     """At 100 Hz on the wall clock. Idle it completes; a loaded machine may make
     commands late, and then the run must say so: degraded, with the violations."""
-    code, result = sling_run("lab_tabletop", "--mode", "realtime", timeout=120.0)
+    code, result = sling_run("lab_tabletop", "--mode", "realtime", *SLOW_CONTROLLER_ALLOWED,
+                             timeout=120.0)
     assert result["mode"] == "realtime" and result["completed"]
     assert (code, result["outcome"], bool(result["violations"])) in (
         (0, "complete", False), (4, "degraded", True)), result["violations"]
@@ -123,32 +117,16 @@ def test_a_tension_trip_holds_or_aborts_and_every_process_exits_cleanly(action):
         assert "mode abort: trip" in events
 
 
-def explicit_domain() -> int:
-    """A ROS domain that no run holds and that `sling run` never picks by itself, so
-    its lock can be let go for `sling run --domain` to take without a race."""
-    for domain in range(DOMAINS[-1] + 1, DOMAINS[-1] + 21):
-        try:
-            with ros_domain(domain):
-                return domain
-        except RunError:
-            continue
-    raise RuntimeError("every explicit test domain is held")
-
-
 def test_motor_drivers_replace_the_simulator(tmp_path):
     """`--mode drivers`: a plant started apart from `sling run` (here the simulator
     process in realtime mode, standing in for motor drivers) serves the topics; the
     controller, supervisor and recorder run against it unchanged and leave it running."""
     domain = explicit_domain()
-    params = tmp_path / "drivers.params.yaml"
-    params.write_text(graph_params(mission("lab_tabletop"), "realtime", 1.0, specs=(SIM,)).text())
-    drivers = subprocess.Popen([executable(SIM.executable), "--ros-args", "--params-file",
-                                str(params)], env=node_environment(domain),
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
+    with drivers(tmp_path, domain) as plant:
         started = time.time()
         code, result = sling_run("lab_tabletop", "--mode", "drivers", "--domain", str(domain),
-                                 "--runs-dir", str(tmp_path / "runs"), timeout=120.0)
+                                 "--runs-dir", str(tmp_path / "runs"),
+                                 *SLOW_CONTROLLER_ALLOWED, timeout=120.0)
         assert result["mode"] == "drivers" and result["completed"]
         assert (code, result["outcome"], bool(result["violations"])) in (
             (0, "complete", False), (4, "degraded", True)), result["violations"]
@@ -159,7 +137,7 @@ def test_motor_drivers_replace_the_simulator(tmp_path):
         assert hold["hub_rate_rad_s"] == pytest.approx(6.0, rel=0.01) and hold["winch_rate_m_s"] == 0
         assert result["node_exit_codes"] == {
             CONTROLLER.executable: 0, SUPERVISOR.executable: 0, RECORDER.executable: 0}
-        assert drivers.poll() is None  # not started by `sling run`, not stopped by it
+        assert plant.poll() is None  # not started by `sling run`, not stopped by it
         assert [p["name"] for p in result["phases"]] == ["initial_spin", "deployment", "final_spin"]
         assert result["final_length_m"] == pytest.approx(1.0, rel=1e-6)
         messages = check_bag(Path(result["bag_path"]))
@@ -181,50 +159,13 @@ def test_motor_drivers_replace_the_simulator(tmp_path):
         assert not outside, f"{len(outside)} receive times outside {started}..{ended}: {outside[:5]}"
         # after the run, the drivers hold the final state by themselves (their command
         # watchdog): once the hub ran away on the last command, 6 -> 12.9 rad/s in 8 s
-        after = drivers_states(domain, seconds=2.0)
+        with Probe(domain, "after_run_probe") as probe:
+            probe.spin_until(lambda: probe.states, 15.0, "the drivers' states")
+            probe.spin_for(2.0)
+            after = [s for _, s in probe.states]
         assert len(after) > 50
-        assert all(s.state.length_rate == 0.0 for s in after)
-        held = after[0].state.theta_dot  # the final rate, held steady (a runaway on the
-        # last command once grew on, 6 -> 12.9 rad/s in 8 s)
-        assert held == pytest.approx(6.0, rel=0.01)
-        assert all(s.state.theta_dot == pytest.approx(held, rel=1e-4) for s in after)
-    finally:
-        drivers.send_signal(signal.SIGINT)
-        try:
-            drivers.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            drivers.kill()
-            drivers.wait()
-
-
-def drivers_states(domain: int, seconds: float, discovery: float = 15.0) -> list:
-    """The state samples the plant on `domain` publishes over `seconds` of wall time,
-    from its first sample (a late joiner may take seconds to discover it) on."""
-    import rclpy
-    from sensor_msgs.msg import JointState
-
-    from sling_ros.ros import convert, names, qos
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain)
-    node = rclpy.create_node("after_run_probe", context=context)
-    samples = []
-    node.create_subscription(JointState, names.STATE,
-                             lambda m: samples.append(convert.state_from_message(m)), qos.STREAM)
-    executor = rclpy.executors.SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    try:
-        deadline = time.monotonic() + discovery
-        while not samples and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        assert samples, f"no state from the drivers on domain {domain} within {discovery} s"
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    return samples
+        assert after[0].state.theta_dot == pytest.approx(6.0, rel=0.01)  # the final rate
+        assert_held(after, rel=1e-4)
 
 
 def test_drivers_mode_needs_a_domain_and_says_what_is_missing():

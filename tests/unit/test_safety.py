@@ -85,9 +85,10 @@ def test_the_tension_filter_keeps_a_single_spike_from_tripping():
     assert prot.update(0.1, STATE, 500.0) is None and prot.level == "warn"  # filtered ~57 N
     assert prot.filtered == pytest.approx(10 + (1 - math.exp(-0.1)) * 490)
     assert prot.update(0.2, STATE, math.nan) is None  # a NaN sample is ignored
-    for k in range(3, 80):
-        reason = prot.update(0.1 * k, STATE, 100.0) or reason if k > 3 else None
-    assert prot.level == "trip" and reason.startswith("tension")
+    reasons = [prot.update(0.1 * k, STATE, 100.0) for k in range(3, 80)]
+    tripped = [r for r in reasons if r is not None]
+    assert len(tripped) == 1 and tripped[0].startswith("tension")  # once: latched
+    assert prot.level == "trip"
 
 
 def test_command_timing_latency_misses_and_a_silent_controller():

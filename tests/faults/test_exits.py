@@ -1,0 +1,144 @@
+"""Every exit of `sling run` in drivers mode leaves the plant held, judged from
+the plant's own states after `sling run` has gone: Ctrl-C and SIGTERM to it, the
+controller killed, the drivers frozen, the --timeout. The drivers are a separate
+process (the simulator in realtime, whose command watchdog is the contract's);
+each test has a ROS domain of its own. The supervisor's silent-controller trip
+is widened to 0.5 s: on two loaded cores the controller stalls for 40 ms now and
+then, which trips the default (3 periods: tests/faults/test_watchdog.py) and
+would change the exit under test."""
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import time
+
+import pytest
+
+from sling_ros.nodes import CONTROLLER
+from tests.conftest import mission
+from tests.processes import (Probe, assert_held, child, drivers, end, explicit_domain,
+                             sling_command)
+
+FINAL = mission("lab_tabletop").final_length
+DEPLOYING = 0.2  # m: mid-deployment of the lab mission (0.1 -> 1 m)
+
+
+def start_run(domain: int, *args: str) -> subprocess.Popen:
+    return subprocess.Popen(sling_command("lab_tabletop", "--mode", "drivers", "--domain",
+                                          str(domain), "--command-timeout", "0.5", *args),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def finish(run: subprocess.Popen, timeout: float = 60.0) -> tuple[int, dict]:
+    try:
+        out, err = run.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        end(run)
+        raise
+    assert out, err
+    return run.returncode, json.loads(out)
+
+
+def deploying(probe: Probe) -> bool:
+    return bool(probe.states) and probe.states[-1][1].state.length > DEPLOYING
+
+
+def wait_deploying(probe: Probe, run: subprocess.Popen, timeout: float = 60.0) -> None:
+    """Until the plant is mid-deployment; if it never gets there, what `sling run` said."""
+    try:
+        probe.spin_until(lambda: deploying(probe) or run.poll() is not None, timeout,
+                         "the deployment")
+    finally:
+        if not deploying(probe):
+            end(run)
+            out, err = run.communicate()
+            try:
+                said = {k: v for k, v in json.loads(out).items()
+                        if k in ("error", "violations", "events")}
+            except ValueError:
+                said = out[-2000:]
+            raise AssertionError(f"not deploying ({len(probe.states)} states seen); sling run "
+                                 f"exit {run.returncode}: {said} {err[-2000:]}")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_to_sling_run_aborts_and_leaves_the_drivers_holding(tmp_path, sig):
+    domain = explicit_domain()
+    with drivers(tmp_path, domain), Probe(domain) as probe:
+        run = start_run(domain)
+        try:
+            wait_deploying(probe, run)
+            run.send_signal(sig)
+            code, result = finish(run)
+        finally:
+            end(run)
+        assert code == 1 and result["outcome"] == "aborted", (result.get("error"), result.get("violations"), result.get("events"))
+        assert result["error"] == "interrupted: the mission was aborted"
+        assert result["drivers_hold"]["why_not"] is None
+        assert any(e["event"] == "mode abort: operator abort" for e in result["events"])
+        gone = time.monotonic()
+        probe.spin_for(2.0)
+        held = probe.since(gone)
+        assert_held(held)
+        assert DEPLOYING < held[0].state.length < FINAL  # stopped where it was, mid-deployment
+        assert held[0].state.theta_dot == pytest.approx(3.0, rel=0.02)  # the deployment rate
+
+
+def test_a_killed_controller_fails_the_run_and_the_drivers_hold(tmp_path):
+    domain = explicit_domain()
+    with drivers(tmp_path, domain), Probe(domain) as probe:
+        run = start_run(domain)
+        try:
+            controller = child(run, CONTROLLER.executable)
+            wait_deploying(probe, run)
+            killed = time.monotonic()
+            subprocess.run(["kill", "-KILL", str(controller)], check=True)
+            code, result = finish(run)
+        finally:
+            end(run)
+        assert code == 5 and result["outcome"] == "failed", (result.get("error"), result.get("violations"), result.get("events"))
+        assert CONTROLLER.executable in result["error"]
+        assert result["drivers_hold"]["why_not"] is None
+        probe.spin_for(1.0)
+        assert_held(probe.since(killed + 0.5))  # the drivers' watchdog, 30 ms after the kill
+
+
+def test_frozen_drivers_fail_the_run_within_seconds_naming_the_plant(tmp_path):
+    domain = explicit_domain()
+    with drivers(tmp_path, domain) as plant, Probe(domain) as probe:
+        run = start_run(domain)
+        try:
+            wait_deploying(probe, run)
+            plant.send_signal(signal.SIGSTOP)
+            frozen = time.monotonic()
+            code, result = finish(run)
+            ended = time.monotonic()
+        finally:
+            plant.send_signal(signal.SIGCONT)
+            end(run)
+        assert code == 5 and result["outcome"] == "failed", (result.get("error"), result.get("violations"), result.get("events"))
+        assert result["lost"].startswith("plant silent: no new state for ")
+        assert "the motor drivers do not hold the sling: no state measured" in result["error"]
+        assert ended - frozen < 30.0  # stale_timeout 2 s, then the bounded safe exit
+        resumed = time.monotonic()  # thawed with no controller: their watchdog holds
+        probe.spin_for(1.5)
+        assert_held(probe.since(resumed + 0.5))
+
+
+def test_the_timeout_aborts_and_leaves_the_drivers_holding(tmp_path):
+    domain = explicit_domain()
+    with drivers(tmp_path, domain), Probe(domain) as probe:
+        run = start_run(domain, "--timeout", "4")
+        try:
+            code, result = finish(run)
+        finally:
+            end(run)
+        assert code == 3 and result["outcome"] == "aborted", (result.get("error"), result.get("violations"), result.get("events"))
+        assert result["error"].startswith("mission not finished within the --timeout")
+        assert result["drivers_hold"]["why_not"] is None
+        gone = time.monotonic()
+        probe.spin_for(1.5)
+        held = probe.since(gone)
+        assert_held(held)
+        assert held[0].state.length < FINAL

@@ -1,0 +1,161 @@
+"""Real processes for the system and fault tests: `sling run` as a user starts it,
+a stand-in for motor drivers (the simulator in realtime on a domain of its own),
+a probe that reads the plant's own states. Every wait bounded, every process
+ended by its PID."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+from sling_ros.launcher.processes import (DOMAINS, RunError, executable, graph_params,
+                                         node_environment, ros_domain)
+from sling_ros.nodes import SIM
+from tests.conftest import CONFIG, mission
+
+SLING = str(Path(sys.executable).parent / "sling")
+
+
+def sling_command(config: str, *args: str) -> list[str]:
+    if "--runs-dir" not in args:
+        args = ("--no-record", *args)
+    return [SLING, "run", "--config", str(CONFIG / f"{config}.yaml"), "--json", *args]
+
+
+def sling_run(config: str, *args: str, timeout: float = 300.0) -> tuple[int, dict]:
+    """`sling run --json` to its end: (exit code, its JSON)."""
+    out = subprocess.run(sling_command(config, "--timeout", str(timeout - 30), *args),
+                         capture_output=True, text=True, timeout=timeout)
+    assert out.stdout, out.stderr
+    return out.returncode, json.loads(out.stdout)
+
+
+EXPLICIT = range(1, DOMAINS[0])  # domains `sling run` never picks by itself (0: ROS's default)
+_last_explicit = [EXPLICIT[-1]]
+
+
+def explicit_domain() -> int:
+    """A ROS domain that no run holds and that `sling run` never picks by itself, so
+    its lock can be let go for `sling run --domain` to take without a race. Each
+    call takes the next one round the range: a test's processes may linger in the
+    graph of the next test's for a while (until their DDS lease runs out)."""
+    for step in range(1, len(EXPLICIT) + 1):
+        domain = EXPLICIT[(_last_explicit[0] - EXPLICIT[0] + step) % len(EXPLICIT)]
+        try:
+            with ros_domain(domain):
+                _last_explicit[0] = domain
+                return domain
+        except RunError:
+            continue
+    raise RuntimeError("every explicit test domain is held")
+
+
+def end(proc: subprocess.Popen, timeout: float = 10.0) -> int:
+    """End a process by its PID: SIGCONT (it may be stopped), SIGINT, then SIGKILL."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGCONT)
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+@contextmanager
+def drivers(tmp_path: Path, domain: int, name: str = "lab_tabletop", rtf: float = 1.0):
+    """Motor drivers on `domain`, started apart from `sling run`: the simulator in
+    realtime (its command watchdog is the drivers' contract)."""
+    params = tmp_path / "drivers.params.yaml"
+    params.write_text(graph_params(mission(name), "realtime", rtf, specs=(SIM,)).text())
+    proc = subprocess.Popen([executable(SIM.executable), "--ros-args", "--params-file",
+                             str(params)], env=node_environment(domain),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        yield proc
+    finally:
+        end(proc)
+
+
+def child(parent: subprocess.Popen, executable_name: str, timeout: float = 30.0) -> int:
+    """The PID of `parent`'s child process running `executable_name`."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for pid in filter(str.isdigit, os.listdir("/proc")):
+            try:
+                stat = Path(f"/proc/{pid}/stat").read_text()
+                cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+            except OSError:
+                continue
+            ppid = int(stat.rsplit(")", 1)[1].split()[1])
+            if ppid == parent.pid and executable_name.encode() in cmdline:
+                return int(pid)
+        time.sleep(0.1)
+    raise AssertionError(f"no {executable_name} under PID {parent.pid} within {timeout} s")
+
+
+class Probe:
+    """A node of the test's own on `domain` that keeps the plant's states with the
+    wall time each arrived (latest sample, best effort: it never slows the plant)."""
+
+    def __init__(self, domain: int, name: str = "fault_probe"):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import JointState
+
+        from sling_ros.ros import convert, names, qos
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.states: list[tuple[float, object]] = []  # (wall time, Sample)
+        self.node.create_subscription(
+            JointState, names.STATE,
+            lambda m: self.states.append((time.monotonic(), convert.state_from_message(m))),
+            qos.LATEST)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, condition, timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while not condition():
+            assert time.monotonic() < deadline, f"timed out waiting for {what}"
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def spin_for(self, seconds: float) -> None:
+        until = time.monotonic() + seconds
+        self.spin_until(lambda: time.monotonic() > until, seconds + 1.0, "time to pass")
+
+    def since(self, wall: float) -> list:
+        return [s for t, s in self.states if t >= wall]
+
+    def close(self) -> None:
+        import rclpy
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def assert_held(states: list, rate: float | None = None, rel: float = 1e-3,
+                least: int = 10) -> None:
+    """The plant's own states (at least `least` of them) show the safe hold: the
+    winch still, the length steady, the hub rate steady (at `rate` if given)."""
+    assert len(states) >= least, f"only {len(states)} states"
+    assert all(s.state.length_rate == 0.0 for s in states), "the winch turns"
+    assert states[-1].state.length == states[0].state.length
+    held = states[0].state.theta_dot if rate is None else rate
+    assert held > 0.0
+    drift = max(abs(s.state.theta_dot - held) for s in states)
+    assert drift <= rel * held, f"hub rate not held: {held} drifted by {drift}"
