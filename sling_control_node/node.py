@@ -20,6 +20,7 @@ from std_srvs.srv import Trigger
 
 from sling_ros.core.controller import MissionController
 from sling_ros.core.phases import prepare
+from sling_ros.core.simulate import warm_up
 from sling_ros.core.timebase import nanoseconds
 from sling_ros.core.vocabulary import DRIVERS, MODE_ABORT, MODE_HOLD, MODE_RUN, WAITING
 from sling_ros.nodes import CONTROLLER, SIM
@@ -37,7 +38,9 @@ class ControlNode(Node):
         self.mission = declare_mission(self)
         opts = declare_checked(self, SPEC.params)
         self.mode_of_run = mode = opts["mode"]
-        self.controller = MissionController(prepare(self.mission))
+        setup = prepare(self.mission)
+        self.controller = MissionController(setup)
+        warm_up(setup)  # the compiled kernel loaded before the start, not on the clock
         self.started = False
         self.mode = MODE_RUN
         self.modes_heard = 0  # the supervisor's mode messages (it repeats its mode at 2 Hz)

@@ -32,6 +32,7 @@ from sling_ros.core.errors import CommandError
 from sling_ros.core.phases import prepare
 from sling_ros.core.plant import Plant
 from sling_ros.core.safety import LatencyHistogram
+from sling_ros.core.simulate import warm_up
 from sling_ros.core.timebase import nanoseconds, sample_time
 from sling_ros.core.vocabulary import REALTIME
 from sling_ros.nodes import CONTROLLER, SIM
@@ -54,6 +55,7 @@ class SimNode(Node):
         setup = prepare(self.mission)
         ic = setup.initial
         self.plant = Plant(setup.params, ic.state, ic.input_energy)
+        warm_up(setup)  # the compiled kernel loaded before the start, not on the clock
         self.t0, self.dt, self.k = ic.time, self.mission.control_period, 0
         self.command = (0.0, 0.0)  # held in realtime mode
         # realtime command watchdog (wall time): the simulator's own safe hold

@@ -18,8 +18,8 @@ from scipy.integrate import solve_ivp
 
 from .config import Mission
 from .controller import MissionController
-from .dynamics import (PlantParams, SlingState, accelerations, hub_torque_for, kinetic_energy,
-                       tension)
+from .dynamics import (PlantParams, SlingState, accelerations, hub_swing_frequency,
+                       hub_torque_for, kinetic_energy, tension)
 from .errors import SlingError
 from .phases import HubProfile, MissionSetup, Phase, WinchSchedule, hold_phase, prepare
 from .plant import Plant, limit
@@ -89,6 +89,20 @@ def simulate(ms: Mission | MissionSetup, extend: float = 0.0, progress: Progress
     series = {c: np.array(col) for c, col in zip(COLUMNS, zip(*rows))}
     return Run(ms, pl, series, summarize(setup, series, ctrl.transitions), "closed_loop", k,
                ctrl.transitions)
+
+
+def warm_up(setup: MissionSetup, steps: int = 3) -> None:
+    """A few throw-away closed-loop steps, so that the compiled kernel is loaded now
+    (about 10 ms over its first calls) rather than on a realtime loop's first
+    commands, where it once tripped a 1 kHz run as a silent controller."""
+    ic, dt, p = setup.initial, setup.mission.control_period, setup.params
+    plant = Plant(p, ic.state, ic.input_energy)
+    ctrl = MissionController(setup)
+    for k in range(steps):
+        cmd = ctrl.command(sample_time(ic.time, k, dt), plant.measure().state)
+        plant.step(dt, cmd.torque, cmd.winch_rate)
+    hub_swing_frequency(p.payload_mass, p.hub_radius, p.hub_inertia, ic.state.length, 1.0)
+    kinetic_energy(p, ic.state)
 
 
 # ------------------------------------------------------------- continuous reference

@@ -194,6 +194,7 @@ def _follow(ms: Mission, domain: int, procs, opts: RunOptions, progress) -> tupl
         # the simulator's watchdog as reported by now (1 Hz): in drivers mode it fires
         # once more, rightly, when the controller is stopped below
         watchdog = int(watcher.simulator.get("watchdog_events", 0))
+        pacing = {k: float(v) for k, v in watcher.simulator.items() if k.startswith("pacing")}
         if error and not any(n == SUPERVISOR.executable for n, _ in dead(procs)):
             watcher.abort_mission()  # the controller holds the sling; the supervisor sums up
             _wait(watcher, lambda: watcher.finished, ABORT_WAIT)
@@ -216,6 +217,8 @@ def _follow(ms: Mission, domain: int, procs, opts: RunOptions, progress) -> tupl
         if watchdog:
             violations.append(f"the simulator's command watchdog fired {watchdog} time(s)")
         result["violations"] = violations
+        if pacing:
+            result["pacing"] = pacing  # the realtime simulator's timer, late after boundaries
         result["outcome"] = outcome(
             ended=result.get("completed", False), tripped=result.get("outcome") == OUTCOME_TRIPPED,
             aborted=result.get("outcome") == OUTCOME_ABORTED, lost=bool(lost) or

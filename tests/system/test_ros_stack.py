@@ -15,9 +15,9 @@ import pytest
 
 from sling_ros.core.config import load_mission
 from sling_ros.nodes import CONTROLLER, RECORDER, SUPERVISOR
-from tests.conftest import CONFIG, closed_loop, mission
+from tests.conftest import closed_loop, mission
 from tests.ros.test_nodes import read_bag
-from tests.processes import SLING, Probe, assert_held, drivers, explicit_domain, sling_run
+from tests.processes import Probe, assert_held, drivers, explicit_domain, sling_run
 from tests.rosbag2_format import check_bag
 
 
@@ -229,18 +229,3 @@ def test_a_node_that_ignores_sigint_is_killed_after_printing_its_stacks(tmp_path
     assert run.DUMP_STACKS == signal.SIGUSR1
     assert run.stop_nodes([("hung", proc)]) == {"hung": -signal.SIGKILL}
     assert "in stuck_in_publish" in log.read_text()
-
-
-def test_the_readme_trip_example_prints_its_table_and_exits_1(tmp_path):
-    """README: `sling run --config config/lab_tabletop.yaml --tension-trip 1.5
-    --trip-action hold`, as a user types it (text output), in a runs dir of its own."""
-    readme = (CONFIG.parent / "README.md").read_text()
-    example = "sling run --config config/lab_tabletop.yaml --tension-trip 1.5 --trip-action hold"
-    assert example in readme
-    args = example.split()[2:]
-    out = subprocess.run([SLING, "run", *args, "--runs-dir", str(tmp_path)], cwd=CONFIG.parent,
-                         capture_output=True, text=True, timeout=120)
-    assert out.returncode == 1, out.stderr
-    assert "outcome tripped" in out.stdout and "Traceback" not in out.stderr
-    assert "final_spin" in out.stdout and "(NOT COMPLETED)" in out.stdout
-    assert "sling held: winch stopped, hub at " in out.stdout

@@ -1,0 +1,72 @@
+"""Every `sling` command the README shows, run as a user types it (text output
+unless it asks for JSON), from a working directory of its own with the shipped
+config/: each must end with the exit its outcome calls for, without a traceback,
+and make the files it names."""
+from __future__ import annotations
+
+import json
+import re
+import shlex
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT
+from tests.processes import SLING
+
+README = (ROOT / "README.md").read_text()
+BLOCKS = re.findall(r"```bash\n(.*?)```", README, flags=re.S)
+COMMANDS = [line.split("#")[0].strip() for block in BLOCKS for line in block.splitlines()
+            if re.match(r"(\.venv/bin/)?sling ", line.strip().split("&& ")[-1])]
+# the setup line's last part is the main job
+COMMANDS = [c.split("&& ")[-1].removeprefix(".venv/bin/") for c in COMMANDS]
+PLACEHOLDER_RUN = re.compile(r"runs/\d{8}T\d{6}Z-[A-D]")
+EXITS = {  # what the README says each ends with
+    "--tension-trip 1.5 --trip-action hold": {1},  # tripped, the sling held
+    # complete; degraded, or tripped on a silent controller, when the machine makes
+    # commands late (the outcome must say which)
+    "--mode realtime": {0, 1, 4},
+}
+OUTCOMES = {0: ("complete",), 1: ("tripped", "aborted"), 4: ("degraded",)}
+
+
+def test_the_readme_shows_the_commands_this_test_runs():
+    assert "sling run --config config/paper_fig4.yaml" in COMMANDS  # the main job
+    assert any(c.startswith("sling report") for c in COMMANDS)
+    assert len(COMMANDS) >= 10
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    work = tmp_path_factory.mktemp("readme")
+    (work / "config").symlink_to(ROOT / "config")
+    return work
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS, key=lambda c: "report" in c))
+def test_readme_command(command, workdir):
+    args = shlex.split(command)[1:]
+    if args[0] == "report":  # the README's example run directory: one made by a run above
+        runs = sorted((workdir / "runs").iterdir())
+        assert runs, "no run directory to report on"
+        args = [PLACEHOLDER_RUN.sub(str(runs[0].relative_to(workdir)), a) for a in args]
+    out = subprocess.run([SLING, *args], cwd=workdir, capture_output=True, text=True,
+                         timeout=300)
+    want = next((codes for key, codes in EXITS.items() if key in command), {0})
+    assert out.returncode in want, (out.returncode, out.stdout[-1500:], out.stderr[-1500:])
+    assert "Traceback" not in out.stderr
+    assert out.stdout.strip()
+    if "--json" in args:
+        assert "error" not in json.loads(out.stdout)
+    for flag in ("--plot", "--csv"):
+        if flag in args:
+            assert (workdir / args[args.index(flag) + 1]).stat().st_size > 0
+    if args[0] == "run" and "--json" not in args:
+        assert any(f"outcome {word}" in out.stdout for word in OUTCOMES[out.returncode])
+        assert "run directory" in out.stdout
+    if "--trip-action hold" in command:
+        assert "outcome tripped" in out.stdout and "(NOT COMPLETED)" in out.stdout
+        assert "sling held: winch stopped, hub at " in out.stdout
+    if args[0] == "report":
+        assert (Path(workdir) / args[1] / "report").is_dir()
