@@ -26,6 +26,7 @@ sys.path.insert(0, str(ROOT))
 SLING = str(Path(sys.executable).parent / "sling")
 CONFIG = ROOT / "config" / "lab_tabletop.yaml"
 PERIODS = (0.01, 0.001)  # s: 100 Hz and 1 kHz
+BUSY_LOOP = "import time\nend = time.monotonic() + 150\nwhile time.monotonic() < end: pass"
 
 
 def offline_peak(period: float) -> float:
@@ -36,8 +37,7 @@ def offline_peak(period: float) -> float:
 
 def run(period: float, record: bool, loaded: bool) -> dict:
     """One realtime run; with `loaded`, a busy loop on one core for its duration."""
-    load = subprocess.Popen(["timeout", "120", sys.executable, "-c", "while True: pass"]) \
-        if loaded else None
+    load = subprocess.Popen([sys.executable, "-c", BUSY_LOOP]) if loaded else None
     try:
         with tempfile.TemporaryDirectory(prefix="sling-bench-") as tmp:
             args = [SLING, "run", "--config", str(CONFIG), "--mode", "realtime", "--json",

@@ -223,6 +223,9 @@ def _follow(ms: Mission, domain: int, procs, opts: RunOptions, progress) -> tupl
             ended=result.get("completed", False), tripped=result.get("outcome") == OUTCOME_TRIPPED,
             aborted=result.get("outcome") == OUTCOME_ABORTED, lost=bool(lost) or
             result.get("outcome") == OUTCOME_FAILED, violations=violations)
+        if result["outcome"] is None:  # the supervisor never summed the mission up
+            result["outcome"] = OUTCOME_FAILED
+            error = (error + "; " if error else "") + "no summary from the supervisor"
         if error:
             result["error"] = error
         return code or EXIT_CODES.get(result["outcome"], EXIT_STARTUP), result
