@@ -321,7 +321,10 @@ class SupervisorNode(Node):
             "tension_filtered_N": "nan" if filtered is None else f"{filtered:.6g}",
             "protection": self.protection.level,
             "mission_time_planned_s": f"{self.setup.plan.mission_time:.3f}",
-            "summary_published": self.summary_sent, "bad_states": self.bad_states, **timing})]
+            "summary_published": self.summary_sent, "bad_states": self.bad_states, **timing,
+            # what it has matched: `sling run` starts the mission only once both are in
+            **{names.matched_publishers_key(sub.topic_name): sub.get_publisher_count()
+               for sub in self.hot_subscriptions}})]
         self.diag_pub.publish(array)
 
 

@@ -48,6 +48,7 @@ class GraphWatcher:
         self.phase, self.mode, self.sim_time = WAITING, None, 0.0
         self.recorder: deque[dict[str, str]] = deque(maxlen=REPORTS_KEPT)
         self.simulator: dict[str, str] = {}
+        self.supervisor: dict[str, str] = {}
         self.states: deque[tuple[float, SlingState]] = deque(maxlen=STATES_KEPT)
         node = self.node
         node.create_subscription(String, names.SUMMARY, self._on_summary, qos.LATCHED)
@@ -78,6 +79,7 @@ class GraphWatcher:
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
             if status.name.endswith(SUPERVISOR.name):
+                self.supervisor = values
                 try:
                     self.sim_time = float(values.get(names.SIM_TIME_KEY, "nan"))
                 except ValueError:
@@ -124,6 +126,11 @@ class GraphWatcher:
                   (f"{CONTROLLER.name} publishing {command}", has(pubs[command], CONTROLLER.name))]
         checks += [(f"{name} subscribing {state}", has(subs[state], name))
                    for name in (CONTROLLER.name, SUPERVISOR.name)]
+        # matched, as the supervisor reports it: its account starts at the first command
+        # and needs the states from there on
+        checks += [(f"{SUPERVISOR.name} receiving {topic}",
+                    int(self.supervisor.get(names.matched_publishers_key(topic), 0)) >= 1)
+                   for topic in (command, state)]
         if RECORDER.name in ours:  # seen from its side: it records what it receives
             report = self.recorder[-1] if self.recorder else {}
             checks += [(f"{RECORDER.name} receiving {command}",

@@ -40,8 +40,8 @@ def recorded_count_key(topic: str) -> str:
 
 
 def matched_publishers_key(topic: str) -> str:
-    """The recorder's diagnostics key for the publishers its subscription to `topic`
-    has matched (found in the graph is not yet matched)."""
+    """The recorder's and the supervisor's diagnostics key for the publishers their
+    subscription to `topic` has matched (found in the graph is not yet matched)."""
     return f"publishers /{topic.lstrip('/')}"
 
 

@@ -75,7 +75,7 @@ def test_a_frozen_controller_leaves_the_sling_held_by_the_simulator():
             # the supervisor saw the state go unanswered: a trip, named, and the hold
             wait(watcher, lambda: watcher.finished, 30.0, "the supervisor's summary")
             summary = watcher.summary
-            assert summary["outcome"] == "tripped" and summary["held"]
+            assert summary["outcome"] == "tripped" and summary["held"], (summary["events"], summary["lost"])
             assert summary["violations"][0].startswith("controller silent: a state unanswered")
             # commands again, but a controller that went silent is not trusted until an
             # operator resumes: it obeys the supervisor's hold, the sling stays held
