@@ -99,6 +99,24 @@ def test_realtime_run_completes_a_lab_mission():
         "mission_time_s"], rel=0.3)
 
 
+def test_a_realtime_run_that_cannot_keep_up_is_not_reported_complete():
+    """At 1 kHz on the wall clock this machine's loop does not keep up (commands come
+    late; once the tether went slack, then 4.2e8 N, and the run was reported
+    complete). Whatever the machine: complete only if it matched the offline run."""
+    offline = closed_loop("lab_tabletop", control_period=0.001).summary
+    code, result = sling_run("lab_tabletop", "--mode", "realtime", "--set",
+                             "control_period=0.001", timeout=120.0)
+    timing = result["timing"]
+    if result["outcome"] == "complete":
+        assert code == 0 and not result["violations"]
+        assert result["peak_tension_N"] == pytest.approx(offline["peak_tension_N"], rel=0.02)
+        assert timing["deadline_miss_fraction"] <= 0.01
+    else:
+        assert (code, result["outcome"]) in ((1, "tripped"), (4, "degraded")), result["error"]
+        assert result["violations"]  # named
+    assert result["peak_tension_N"] < 1.25 * offline["peak_tension_N"]  # never ran away
+
+
 @pytest.mark.parametrize("action", ["hold", "abort"])
 def test_a_tension_trip_holds_or_aborts_and_every_process_exits_cleanly(action):
     peak = closed_loop("lab_tabletop").summary["peak_tension_N"]
