@@ -2,12 +2,12 @@
 MissionController; announces phase changes; obeys the supervisor's mode
 (hold: the safe hold, winch stopped and hub rate held, the schedule's clock
 stopped; abort: the same, for good; after a stall of its own, the same hold until
-the supervisor's next mode message says whether it tripped). Works with the simulator or with real drivers alike: time
-is the state's stamp, the command answers it with the same stamp; in realtime
-and drivers modes it reads only the latest state (qos.loop_input). It answers
-only states of increasing stamps, and only while the plant alone publishes
-them (ros.guard): the simulator, or in drivers mode the one node publishing
-states when the mission starts.
+the supervisor's next mode message says whether it tripped). Works with the
+simulator or with real drivers alike: time is the state's stamp, the command
+answers it with the same stamp; in realtime and drivers modes it reads only the
+latest state (qos.loop_input). It answers only states of increasing stamps, and
+only while the plant alone publishes them (ros.guard): the simulator, or in
+drivers mode the one node publishing states when the mission starts.
 """
 from __future__ import annotations
 

@@ -115,7 +115,9 @@ class SupervisorNode(Node):
         self.get_logger().info(text)
 
     def trip(self, reason: str) -> None:
-        """A violation: named in the events and the violations, the trip action taken."""
+        """A violation: latched (if no trip is), named in the events and the
+        violations, the trip action taken."""
+        self.protection.trip(self.sim_time, reason)
         self.violations.append(f"{reason} (t = {self.sim_time:.6g} s)")
         self.event(f"trip: {reason}")
         self.set_mode(self.opts["trip_action"], "trip")
@@ -159,8 +161,9 @@ class SupervisorNode(Node):
         stamp = convert.stamp_ns(msg.header.stamp)
         self.timing.command(stamp, time.monotonic())
         if not self.start.started:  # the first command: the mission starts at its state
-            if self.stream_guards[0].expected is None:
-                self.stream_guards[0].expect_current()  # drivers mode: the plant is who publishes now
+            plant = self.stream_guards[0]
+            if plant.expected is None:  # drivers mode: the plant is who publishes states now
+                plant.expect_current()
             for sample in self.start.begin(stamp):
                 self.take(sample)
         self.check_publishers()
@@ -173,10 +176,8 @@ class SupervisorNode(Node):
             self.get_logger().error(f"state ignored: {exc}", throttle_duration_sec=1.0)
             return
         wall = time.monotonic()
-        if self.start.started and self.timing.state(sample.stamp_ns, wall):
-            self.last_new_state_wall = wall
-        elif not self.start.started:
-            self.last_new_state_wall = wall
+        if not self.start.started or self.timing.state(sample.stamp_ns, wall):
+            self.last_new_state_wall = wall  # before the start, a driver's stream is news
         for ready in self.start.add(sample):
             self.take(ready)
         self.check_publishers()
@@ -189,7 +190,6 @@ class SupervisorNode(Node):
             return
         for guard in self.stream_guards:
             if guard.foreign():
-                self.protection.trip(self.sim_time, guard.describe())
                 self.trip(guard.describe())
                 return
 
@@ -199,9 +199,7 @@ class SupervisorNode(Node):
             return
         silent = self.timing.silent_for(wall)
         if silent > self.timing.timeout and self.protection.tripped_at is None:
-            reason = f"controller silent: a state unanswered for {silent:.3g} s"
-            self.protection.trip(self.sim_time, reason)  # latched like any other trip
-            self.trip(reason)
+            self.trip(f"controller silent: a state unanswered for {silent:.3g} s")
         elif (self.last_new_state_wall is not None
               and wall - self.last_new_state_wall > self.opts["stale_timeout"]
               and silent <= self.timing.timeout):

@@ -224,6 +224,17 @@ def cmd_run(args) -> int:
         print(summary_text(result, f"ROS run ({args.mode}, domain {result['ros_domain_id']}): "
                                    f"scenario {ms.scenario}, {result['steps']} steps, "
                                    f"outcome {result['outcome']}"))
+        timing = result.get("timing") or {}
+        if timing.get("answered"):
+            print(f"  state -> command  p50 {timing['latency_p50_ms']:.3g} ms, p99 "
+                  f"{timing['latency_p99_ms']:.3g} ms, max {timing['latency_max_ms']:.3g} ms; "
+                  f"{timing['deadline_misses']} of {timing['states']} states late or unanswered")
+        for violation in result.get("violations", []):
+            print(f"  violation         {violation}")
+        hold = result.get("drivers_hold")
+        if hold:
+            print(f"  drivers after     {hold['why_not'] or 'holding'} (watched "
+                  f"{hold['watched_s']:g} s)")
         if result.get("run_dir"):
             print(f"  run directory     {result['run_dir']}  (bag: {result['bag_path']})")
         for event in result.get("events", []):
