@@ -70,6 +70,8 @@ class SupervisorNode(Node):
         self.hold_confirmed = False
         self.lost: str | None = None  # what was lost: the plant's states
         self.last_new_state_wall: float | None = None
+        self.new_states = 0  # the plant's stream: its rate and age in the diagnostics
+        self._reported = (time.monotonic(), 0)  # (wall, new_states) at the last report
         self.sim_time = -math.inf
         self.bad_states = 0
         self.start = MissionStart(self.setup, keep=STATES_BEFORE_START)
@@ -178,6 +180,7 @@ class SupervisorNode(Node):
         wall = time.monotonic()
         if not self.start.started or self.timing.state(sample.stamp_ns, wall):
             self.last_new_state_wall = wall  # before the start, a driver's stream is news
+            self.new_states += 1
         for ready in self.start.add(sample):
             self.take(ready)
         self.check_publishers()
@@ -313,6 +316,10 @@ class SupervisorNode(Node):
         filtered = self.protection.filtered
         timing = {k: f"{v:.6g}" if isinstance(v, float) else v
                   for k, v in self.timing.stats().items()}
+        (since, counted), self._reported = self._reported, (wall, self.new_states)
+        stream = {"state_rate_hz": f"{(self.new_states - counted) / max(wall - since, 1e-9):.4g}",
+                  "state_age_s": "nan" if self.last_new_state_wall is None
+                  else f"{wall - self.last_new_state_wall:.4g}"}
         array.status = [convert.status(self.get_name(), level, message, {
             names.SIM_TIME_KEY: f"{max(self.sim_time, 0.0):.9f}", "measured_phase": self.tracker.phase,
             "controller_phase": self.controller_phase, "mode": self.mode,
@@ -320,6 +327,7 @@ class SupervisorNode(Node):
             "protection": self.protection.level,
             "mission_time_planned_s": f"{self.setup.plan.mission_time:.3f}",
             "summary_published": self.summary_sent, "bad_states": self.bad_states, **timing,
+            **stream,
             # what it has matched: `sling run` starts the mission only once both are in
             **{names.matched_publishers_key(sub.topic_name): sub.get_publisher_count()
                for sub in self.hot_subscriptions}})]

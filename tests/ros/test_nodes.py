@@ -254,10 +254,16 @@ def test_supervisor_flags_phase_disagreement_and_stale_state(ros):
         spin_until(ex, lambda: supervisor_status(op) is not None
                    and "phase disagreement" in supervisor_status(op).message)
         assert supervisor_status(op).level == DiagnosticStatus.WARN
+        stream = {kv.key: float(kv.value) for kv in supervisor_status(op).values
+                  if kv.key in ("state_rate_hz", "state_age_s")}
+        assert stream["state_rate_hz"] > 10.0 and stream["state_age_s"] < 0.5  # flowing
         ex.remove_node(sim)  # the state stops
         sim.destroy_node()
         spin_until(ex, lambda: supervisor_status(op).level == DiagnosticStatus.STALE)
         assert supervisor_status(op).message.startswith("plant silent: no new state for ")
+        stream = {kv.key: float(kv.value) for kv in supervisor_status(op).values
+                  if kv.key in ("state_rate_hz", "state_age_s")}
+        assert stream["state_rate_hz"] == 0.0 and stream["state_age_s"] > 0.5  # stale_timeout
     finally:
         for n in (ctrl, sup, op):
             n.destroy_node()
