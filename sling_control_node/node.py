@@ -75,7 +75,7 @@ class ControlNode(Node):
 
     def on_start(self, request, response):
         if self.started:
-            response.success, response.message = False, "already started"
+            response.success, response.message = False, names.ALREADY_STARTED
             return response
         if self.mode_of_run == DRIVERS:
             plant = self.plant.expect_current()

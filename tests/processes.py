@@ -4,11 +4,13 @@ a probe that reads the plant's own states. Every wait bounded, every process
 ended by its PID."""
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -36,22 +38,40 @@ def sling_run(config: str, *args: str, timeout: float = 300.0) -> tuple[int, dic
 
 
 EXPLICIT = range(1, DOMAINS[0])  # domains `sling run` never picks by itself (0: ROS's default)
-_last_explicit = [EXPLICIT[-1]]
+_LAST_EXPLICIT = Path(tempfile.gettempdir()) / "sling-test-domain-last"  # across processes too
+_reserved: list = [None]  # the lock file reserving this process's explicit domain
+
+
+def _last_explicit() -> int:
+    try:
+        return int(_LAST_EXPLICIT.read_text())
+    except (OSError, ValueError):
+        return EXPLICIT[-1]
 
 
 def explicit_domain() -> int:
-    """A ROS domain that no run holds and that `sling run` never picks by itself, so
-    its lock can be let go for `sling run --domain` to take without a race. Each
-    call takes the next one round the range: a test's processes may linger in the
-    graph of the next test's for a while (until their DDS lease runs out)."""
+    """A ROS domain for one test: reserved for this process (a lock held until its
+    next call or its exit, so a test run beside, CI say, never shares it), free of
+    any `sling run` (whose own lock `sling run --domain` then takes), and never
+    picked by `sling run` itself. Each call, in any test process, takes the next one
+    round the range: a test's processes (a killed one's above all) linger in the graph
+    of that domain until their DDS lease ends, and would be foreign to the next test's."""
+    if _reserved[0] is not None:
+        _reserved[0].close()
+        _reserved[0] = None
     for step in range(1, len(EXPLICIT) + 1):
-        domain = EXPLICIT[(_last_explicit[0] - EXPLICIT[0] + step) % len(EXPLICIT)]
+        domain = EXPLICIT[(_last_explicit() - EXPLICIT[0] + step) % len(EXPLICIT)]
+        reservation = open(Path(tempfile.gettempdir()) / f"sling-test-domain-{domain}.lock", "w")
         try:
+            fcntl.flock(reservation, fcntl.LOCK_EX | fcntl.LOCK_NB)
             with ros_domain(domain):
-                _last_explicit[0] = domain
-                return domain
-        except RunError:
+                pass  # no run holds it
+        except (OSError, RunError):
+            reservation.close()
             continue
+        _reserved[0] = reservation
+        _LAST_EXPLICIT.write_text(str(domain))
+        return domain
     raise RuntimeError("every explicit test domain is held")
 
 

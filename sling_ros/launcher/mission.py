@@ -25,6 +25,7 @@ from ..core.vocabulary import (DRIVERS, LOCKSTEP, OUTCOME_ABORTED, OUTCOME_COMPL
 from ..nodes import CONTROLLER, NODES, RECORDER, SIM, SUPERVISOR
 from .processes import (DOMAIN_IDS, RunError, dead, graph, graph_params, ros_domain,
                         start_nodes, stop_nodes)
+from ..ros import names
 from .watcher import GraphWatcher
 
 # Exit codes of `sling run` (its --help, the README and msg_docs say the same).
@@ -246,10 +247,12 @@ def _start(watcher: GraphWatcher, procs, ours: set[str], opts: RunOptions) -> st
         if time.monotonic() > deadline:
             return (f"the graph did not come up on ROS domain {watcher.domain} within "
                     f"{opts.startup_timeout:g} s; missing: {', '.join(missing)}")
+    unanswered = False
     while True:  # the controller may not have discovered the plant yet: it says so
         accepted, message = watcher.start_mission()
-        if accepted:
-            return None
+        if accepted or (unanswered and message == names.ALREADY_STARTED):
+            return None  # (or our earlier request, answered too late, started it)
+        unanswered = unanswered or accepted is None
         if time.monotonic() > deadline:
             return f"the controller did not accept the start request: {message}"
         watcher.spin(0.2)

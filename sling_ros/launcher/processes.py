@@ -2,6 +2,7 @@
 and stop by PID."""
 from __future__ import annotations
 
+import ctypes
 import fcntl
 import os
 import shutil
@@ -95,6 +96,13 @@ def graph_params(ms, mode: str, real_time_factor: float = 1.0, options: dict | N
     return GraphParams(mission_parameters(ms), own)
 
 
+def _end_with_parent() -> None:
+    """In the child, before exec: SIGINT when `sling run` dies, even by SIGKILL, so no
+    node is orphaned (a controller left running would go on commanding the drivers)."""
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGINT)
+
+
 def start_nodes(specs, params_path: Path, domain: int, log_dir: Path) -> Procs:
     """Start each node with the params file; its output goes to log_dir/<executable>.log."""
     procs = []
@@ -102,8 +110,8 @@ def start_nodes(specs, params_path: Path, domain: int, log_dir: Path) -> Procs:
     for spec in specs:
         with open(log_dir / f"{spec.executable}.log", "w") as log:
             cmd = [executable(spec.executable), "--ros-args", "--params-file", str(params_path)]
-            procs.append((spec.executable, subprocess.Popen(cmd, env=env, stdout=log,
-                                                            stderr=subprocess.STDOUT)))
+            procs.append((spec.executable, subprocess.Popen(
+                cmd, env=env, stdout=log, stderr=subprocess.STDOUT, preexec_fn=_end_with_parent)))
     return procs
 
 

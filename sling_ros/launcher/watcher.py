@@ -155,21 +155,22 @@ class GraphWatcher:
                        (f"{SIM.name} subscribing {command}", has(subs[command], SIM.name))]
         return [what for what, ok in checks if not ok]
 
-    def start_mission(self, timeout: float = 10.0) -> tuple[bool, str]:
-        """Call the controller's start service: (accepted, its message)."""
+    def start_mission(self, timeout: float = 10.0) -> tuple[bool | None, str]:
+        """Call the controller's start service: (accepted, its message); None: no
+        answer in time."""
         return self._call(self._start, timeout)
 
-    def abort_mission(self, timeout: float = 5.0) -> tuple[bool, str]:
+    def abort_mission(self, timeout: float = 5.0) -> tuple[bool | None, str]:
         """Call the supervisor's abort service: (accepted, its message)."""
         return self._call(self._abort, timeout)
 
-    def _call(self, client, timeout: float) -> tuple[bool, str]:
+    def _call(self, client, timeout: float) -> tuple[bool | None, str]:
         if not client.wait_for_service(timeout_sec=min(timeout, 1.0)):
             return False, "the service is not available"
         future = client.call_async(Trigger.Request())
         self._executor.spin_until_future_complete(future, timeout_sec=timeout)
         if not future.done():
-            return False, f"no answer within {timeout:g} s"
+            return None, f"no answer within {timeout:g} s"  # it may still be carried out
         return future.result().success, future.result().message
 
     def drain(self, procs: Procs, timeout: float) -> None:

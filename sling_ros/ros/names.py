@@ -12,6 +12,7 @@ SUPERVISOR_MODE = "sling/supervisor/mode"  # std_msgs/String run|hold|abort, sup
 SUMMARY = "sling/mission_summary"  # std_msgs/String (JSON), supervisor (latched)
 
 START = "sling/start"  # std_srvs/Trigger, controller
+ALREADY_STARTED = "already started"  # its refusal of a second start
 HOLD = "sling/hold"  # std_srvs/Trigger, supervisor
 RESUME = "sling/resume"
 ABORT = "sling/abort"

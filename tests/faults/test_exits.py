@@ -126,6 +126,27 @@ def test_frozen_drivers_fail_the_run_within_seconds_naming_the_plant(tmp_path):
         assert_held(probe.since(resumed + 0.5))
 
 
+def test_killed_drivers_fail_the_run_within_seconds_naming_the_plant(tmp_path):
+    """The drivers' process SIGKILLed mid-deployment (on a rig, the drive hardware's
+    own watchdog is then all that is left): `sling run` ends failed, exit 5, within
+    seconds, naming the silent plant, its JSON printed."""
+    domain = explicit_domain()
+    with drivers(tmp_path, domain) as plant, Probe(domain) as probe:
+        run = start_run(domain)
+        try:
+            wait_deploying(probe, run)
+            plant.kill()
+            killed = time.monotonic()
+            code, result = finish(run)
+            ended = time.monotonic()
+        finally:
+            end(run)
+        assert code == 5 and result["outcome"] == "failed", (result.get("error"), result.get("violations"), result.get("events"))
+        assert result["lost"].startswith("plant silent: no new state for ")
+        assert "the motor drivers do not hold the sling: no state measured" in result["error"]
+        assert not result["completed"] and ended - killed < 30.0
+
+
 def test_the_timeout_aborts_and_leaves_the_drivers_holding(tmp_path):
     domain = explicit_domain()
     with drivers(tmp_path, domain), Probe(domain) as probe:
