@@ -195,13 +195,13 @@ class SimNode(Node):
         array = DiagnosticArray()
         array.header.stamp = convert.stamp(self.now)
         pacing = {} if self.mode != REALTIME else {
-            f"pacing_jitter_{q}_ms": f"{1e3 * self.jitter.percentile(n):.4g}"
+            f"{names.PACING_KEY_PREFIX}{q}_ms": f"{1e3 * self.jitter.percentile(n):.4g}"
             for q, n in (("p50", 50), ("p99", 99), ("max", 100))}
         array.status = [convert.status(self.get_name(), level, message, {
             names.SIM_TIME_KEY: f"{self.now:.9f}", "steps": self.k,
             "published_states": self.published,
             "rejected_commands": self.rejected, "stale_commands": self.stale,
-            "clamped_commands": self.clamped, "watchdog_events": self.watchdog_events,
+            "clamped_commands": self.clamped, names.WATCHDOG_EVENTS_KEY: self.watchdog_events,
             "foreign_commands": self.foreign,
             **pacing})]
         self.diag_pub.publish(array)

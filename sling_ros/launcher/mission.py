@@ -194,8 +194,8 @@ def _follow(ms: Mission, domain: int, procs, opts: RunOptions, progress) -> tupl
         _ignore_signals()  # the mission is over: leaving the plant safe is bounded
         # the simulator's watchdog as reported by now (1 Hz): in drivers mode it fires
         # once more, rightly, when the controller is stopped below
-        watchdog = int(watcher.simulator.get("watchdog_events", 0))
-        pacing = {k: float(v) for k, v in watcher.simulator.items() if k.startswith("pacing")}
+        watchdog = int(watcher.simulator.get(names.WATCHDOG_EVENTS_KEY, 0))
+        pacing = {k: float(v) for k, v in watcher.simulator.items() if k.startswith(names.PACING_KEY_PREFIX)}
         if error and not any(n == SUPERVISOR.executable for n, _ in dead(procs)):
             watcher.abort_mission()  # the controller holds the sling; the supervisor sums up
             _wait(watcher, lambda: watcher.finished, ABORT_WAIT)

@@ -32,6 +32,8 @@ TOPICS = tuple(TOPIC_TYPES)
 
 # Diagnostics keys that other nodes read (the values are strings, as DiagnosticStatus has them).
 SIM_TIME_KEY = "sim_time_s"  # sim time in the simulator's status, mission time in the supervisor's
+WATCHDOG_EVENTS_KEY = "watchdog_events"  # the simulator's command watchdog: times it fired
+PACING_KEY_PREFIX = "pacing_jitter_"  # the realtime simulator's timer: _p50_ms, _p99_ms, _max_ms
 
 
 def recorded_count_key(topic: str) -> str:

@@ -15,13 +15,16 @@ STREAM = QoSProfile(history=HistoryPolicy.KEEP_ALL,
 # keep only the newest sample, so each answer is to the current state, never to a
 # backlog (with keep-all, a 1 kHz run once answered states 3.6 s old).
 STREAM_DEPTH = 1000
-REALTIME_STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
-LATEST_SAMPLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                           reliability=ReliabilityPolicy.RELIABLE,
-                           durability=DurabilityPolicy.VOLATILE)
 
+
+def _keep_last(depth: int, reliability=ReliabilityPolicy.RELIABLE,
+               durability=DurabilityPolicy.VOLATILE) -> QoSProfile:
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
+                      durability=durability)
+
+
+REALTIME_STREAM = _keep_last(STREAM_DEPTH)
+LATEST_SAMPLE = _keep_last(1)
 
 def stream(mode: str) -> QoSProfile:
     """The state and command streams' profile for publishers and watchers in `mode`."""
@@ -36,16 +39,10 @@ def loop_input(mode: str) -> QoSProfile:
 
 # Watching a stream (not part of the loop): the newest sample, best effort, so a slow
 # watcher is never waited for; it matches the reliable publishers of STREAM.
-LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                    reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+LATEST = _keep_last(1, reliability=ReliabilityPolicy.BEST_EFFORT)
 # Phase, supervisor mode, mission summary: the last value reaches late joiners.
-LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
-
+LATCHED = _keep_last(1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DIAGNOSTICS = _keep_last(10)
 
 def for_topic(topic: str) -> QoSProfile:
     """The profile the contract offers on one of its topics."""
