@@ -37,7 +37,11 @@ def finish(run: subprocess.Popen, timeout: float = 60.0) -> tuple[int, dict]:
         end(run)
         raise
     assert out, err
-    return run.returncode, json.loads(out)
+    try:
+        return run.returncode, json.loads(out)
+    except ValueError:  # seen once under heavy load: say what sling run printed instead
+        raise AssertionError(f"sling run (exit {run.returncode}) printed no JSON: "
+                             f"stdout {out[-2000:]!r} stderr {err[-2000:]!r}") from None
 
 
 def deploying(probe: Probe) -> bool:
