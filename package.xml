@@ -18,10 +18,13 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-canopen</exec_depend>
+  <exec_depend>python3-can</exec_depend>
   <!-- rosbags and numba have no rosdep key: pip installs them, at the versions setup.py pins -->
 
   <test_depend>python3-pytest</test_depend>

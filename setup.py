@@ -47,6 +47,11 @@ setup(
         "PyYAML==6.0.4",
         "rosbags==0.11.9",
         "numba==0.68.1",  # compiles the dynamics kernel (sling_ros/core/dynamics.py)
+        # the drive layer (sling_ros/drives): CANopen over python-can; the emulator's
+        # bus bridge to other processes, bound to 127.0.0.1
+        "canopen==2.4.1",
+        "python-can==4.6.1",
+        "python-can-remote==0.3.0",
     ],
     extras_require={
         "test": ["pytest==9.2.0", "pytest-timeout==2.4.0", "sympy==1.14.0",

@@ -19,7 +19,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from sling_ros.core.controller import MissionController
-from sling_ros.core.phases import prepare
+from sling_ros.core.phases import Resolution, prepare
 from sling_ros.core.simulate import warm_up
 from sling_ros.core.timebase import nanoseconds
 from sling_ros.core.vocabulary import DRIVERS, MODE_ABORT, MODE_HOLD, MODE_RUN, WAITING
@@ -39,7 +39,8 @@ class ControlNode(Node):
         opts = declare_checked(self, SPEC.params)
         self.mode_of_run = mode = opts["mode"]
         setup = prepare(self.mission)
-        self.controller = MissionController(setup)
+        self.controller = MissionController(setup, Resolution(opts["length_resolution"],
+                                                              opts["rate_resolution"]))
         warm_up(setup)  # the compiled kernel loaded before the start, not on the clock
         self.started = False
         self.mode = MODE_RUN

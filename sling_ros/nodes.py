@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .core.schema import Param
-from .core.vocabulary import LOCKSTEP, MODE_HOLD, RUN_MODES, SIM_MODES, TRIP_ACTIONS
+from .core.vocabulary import HIL, LOCKSTEP, LOOP_MODES, MODE_HOLD, RUN_MODES, SIM_MODES, TRIP_ACTIONS
 
 PACKAGE = "sling_ros"  # the ament package: executables in lib/sling_ros
 
@@ -47,10 +47,20 @@ COMMAND_TIMEOUT = Param(
     "stale_timeout)", default=None, low=0.0, high_open=True, nullable=True)
 
 
+# A measured state's resolution (core.phases.Resolution): `sling run --mode hil` sets both
+# from the rig file (one count of the winch encoder, one of the hub's velocity).
+LENGTH_RESOLUTION = Param("length_resolution", "m", "resolution of the measured tether "
+                          "length: deployment ends within it of final_length", default=0.0,
+                          low=0.0, low_open=False, high=1.0)
+RATE_RESOLUTION = Param("rate_resolution", "rad/s", "resolution of the measured hub rate: a "
+                        "spin ends within it of its target rate", default=0.0, low=0.0,
+                        low_open=False, high=1.0)
+RESOLUTION = (LENGTH_RESOLUTION, RATE_RESOLUTION)
+
 RUN_MODE = Param("mode", "", "how the plant runs: lockstep waits for each command (every "
                  "sample read); realtime and drivers keep wall time (the latest sample "
                  "answered, commands have deadlines)", default=LOCKSTEP, kind=str,
-                 choices=RUN_MODES)
+                 choices=LOOP_MODES)
 
 
 def _derived(name: str, unit: str, what: str, rule: str) -> Param:
@@ -69,12 +79,12 @@ SIM = NodeSpec(
 
 CONTROLLER = NodeSpec(
     "sling_control_node", "sling_control", CONTROL, RUN_MODES,
-    (RUN_MODE, REAL_TIME_FACTOR, COMMAND_TIMEOUT),
+    (RUN_MODE, REAL_TIME_FACTOR, COMMAND_TIMEOUT, *RESOLUTION),
     "the scheduled scenario's open-loop laws: state in, commands out")
 
 SUPERVISOR = NodeSpec(
     "sling_supervisor_node", "sling_supervisor", SUPERVISION, RUN_MODES,
-    (RUN_MODE, REAL_TIME_FACTOR, COMMAND_TIMEOUT,
+    (RUN_MODE, REAL_TIME_FACTOR, COMMAND_TIMEOUT, *RESOLUTION,
      Param("command_deadline", "s", "wall time after its state by which a command counts as "
            "on time; null: one control period (control_period / real_time_factor), none in "
            "lockstep", default=None, low=0.0, high_open=True, nullable=True),
@@ -100,6 +110,13 @@ SUPERVISOR = NodeSpec(
            "one before a WARN", default=0.0, low=0.0, low_open=False)),
     "mission phases, the safety envelope and the loop's timing from the measured state")
 
+DRIVE = NodeSpec(
+    "sling_drive_node", "sling_drive", PLANT, (HIL,),
+    (Param("rig", "", "the rig file (config/drives/*.yaml): bus, drives, scaling, timeouts",
+           kind=str),
+     COMMAND_TIMEOUT),
+    "the motor drivers: a lifecycle node on the rig's CAN drives (CiA-402), emulated or real")
+
 RECORDER = NodeSpec(
     "sling_recorder_node", "sling_recorder", RECORDING, RUN_MODES,
     (Param("bag_path", "", "directory of the rosbag2 bag to write (must not exist); empty: "
@@ -113,4 +130,4 @@ RECORDER = NodeSpec(
            default=1.0, low=0.0, high=3600.0)),
     "every topic of the contract into a rosbag2 bag (MCAP)")
 
-NODES = (SIM, CONTROLLER, SUPERVISOR, RECORDER)
+NODES = (SIM, DRIVE, CONTROLLER, SUPERVISOR, RECORDER)

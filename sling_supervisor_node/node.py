@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from sling_ros.core.phases import PhaseSequence, prepare
+from sling_ros.core.phases import PhaseSequence, Resolution, prepare
 from sling_ros.core.safety import (LIMITS, CommandTiming, Envelope, Prediction, Protection,
                                    outcome)
 from sling_ros.core.summary import jsonable
@@ -49,7 +49,9 @@ class SupervisorNode(Node):
         self.mission = declare_mission(self)
         self.opts = opts = declare_checked(self, SPEC.params)
         self.setup = prepare(self.mission)
-        self.tracker = PhaseSequence(self.setup)  # the mission's phases, on measured states
+        # the mission's phases, on measured states
+        self.tracker = PhaseSequence(self.setup, Resolution(opts["length_resolution"],
+                                                            opts["rate_resolution"]))
         self.prediction = Prediction(self.setup)
         self.envelope = Envelope.around(self.prediction, **{k: opts[k] for k in LIMITS})
         self.protection = Protection(self.envelope, self.prediction)

@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from ..core.config import Mission, load_mission, parse_override
-from ..core.errors import SlingError
+from ..core.errors import ConfigError, SlingError
 from ..core.phases import prepare
 from ..core.simulate import COLUMNS, Run, simulate, simulate_continuous
 from ..core.summary import jsonable
@@ -188,9 +188,9 @@ METAVARS = {"s": "SECONDS", "": "X"}
 def node_options():
     """The nodes' own parameters `sling run` offers as options (mode and the real-time
     factor have options of their own)."""
-    from ..nodes import SIM, SUPERVISOR
+    from ..nodes import DRIVE, SIM, SUPERVISOR
     seen = {"mode", "real_time_factor"}
-    for param in (*SIM.params, *SUPERVISOR.params):
+    for param in (*SIM.params, *DRIVE.params, *SUPERVISOR.params):
         if param.name not in seen:
             seen.add(param.name)
             yield param
@@ -243,6 +243,16 @@ def cmd_run(args) -> int:
     return code
 
 
+def cmd_emulate(args) -> int:
+    from ..drives.rig import load_rig
+    from ..drives.serve import serve
+    rig = load_rig(args.rig)
+    if not rig.emulated:
+        raise ConfigError(f"{args.rig}: emulated: false (a real bus): nothing to emulate")
+    serve(rig, load(args))
+    return 0
+
+
 def cmd_report(args) -> int:
     from .report import report
     result = report(Path(args.run), Path(args.out) if args.out else None, args.compare)
@@ -288,7 +298,9 @@ def build_parser() -> argparse.ArgumentParser:
     _mission_args(p)
     p.add_argument("--mode", choices=RUN_MODES, default=LOCKSTEP,
                    help="lockstep or realtime: the simulator is the plant; drivers: no "
-                        "simulator, the motor drivers on --domain are")
+                        "simulator, the motor drivers on --domain are; hil: sling_drive_node "
+                        "on the --rig file's drives (their emulator started if it says "
+                        "emulated: true)")
     p.add_argument("--real-time-factor", type=float, default=1.0, metavar="X",
                    help="realtime mode: sim seconds per wall second")
     p.add_argument("--domain", type=int, default=None, metavar="ID",
@@ -298,7 +310,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--startup-timeout", type=float, default=30.0, metavar="SECONDS")
     for param in node_options():  # the nodes' own parameters (sling_ros.nodes)
         p.add_argument(f"--{param.name.replace('_', '-')}", default=None,
-                       **({"choices": param.choices} if param.choices else {"type": float}),
+                       **({"choices": param.choices} if param.choices else
+                          {"type": str if param.kind is str else float}),
                        metavar=None if param.choices else METAVARS.get(param.unit, param.unit),
                        help=f"{param.description} (default: "
                             f"{'derived' if param.default is None else param.default})")
@@ -307,6 +320,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs-dir", default="runs", metavar="DIR",
                    help="where run directories <UTC time>-<scenario>/ are made")
     p.set_defaults(func=cmd_run)
+    p = sub.add_parser("emulate", help="the rig file's emulated drives, backed by the mission's "
+                                       "plant, on a CAN bridge at 127.0.0.1 (JSON lines out; "
+                                       "faults in: fault AXIS [CODE], freeze ENCODER, silence)")
+    _mission_args(p)
+    p.add_argument("--rig", required=True, metavar="FILE", help="rig file (config/drives/)")
+    p.set_defaults(func=cmd_emulate)
     p = sub.add_parser("report", help="figures and summary of a recorded run (a run directory "
                                       "or a bag)")
     p.add_argument("run", metavar="RUN_OR_BAG")

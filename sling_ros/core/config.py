@@ -228,6 +228,31 @@ def read_yaml(text: str):
     return yaml.load(text, Loader=_Loader)
 
 
+def read_yaml_file(path: str | Path, what: str) -> dict:
+    """The mapping a YAML file holds (an empty file: {}); ConfigError names the file
+    (`what`: "mission file", "rig file") and what is wrong with it."""
+    path = Path(path)
+    try:
+        data = read_yaml(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{what} {str(path)!r} does not exist") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{what} {str(path)!r} is a directory, not a YAML file") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{what} {str(path)!r} is not UTF-8 text (a binary file?)") from None
+    except OSError as exc:
+        raise ConfigError(f"{what} {str(path)!r} cannot be read: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        reason = " ".join(str(exc).split())  # one line
+        raise ConfigError(f"{what} {str(path)!r} is not valid YAML: {reason}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{what} {str(path)!r} must hold a mapping of keys, "
+                          f"not {type(data).__name__}")
+    return data
+
+
 def load_mission(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Mission:
     """Read a mission YAML file, apply `overrides` (already parsed values), validate.
 
@@ -236,25 +261,7 @@ def load_mission(path: str | Path, overrides: Mapping[str, Any] | None = None) -
     ConfigError
         A missing or unreadable file, or a bad value (naming the file and the key).
     """
-    path = Path(path)
-    try:
-        data = read_yaml(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"mission file {str(path)!r} does not exist") from None
-    except IsADirectoryError:
-        raise ConfigError(f"mission file {str(path)!r} is a directory, not a YAML file") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"mission file {str(path)!r} is not UTF-8 text (a binary file?)") from None
-    except OSError as exc:
-        raise ConfigError(f"mission file {str(path)!r} cannot be read: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        reason = " ".join(str(exc).split())  # one line
-        raise ConfigError(f"mission file {str(path)!r} is not valid YAML: {reason}") from None
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"mission file {str(path)!r} must hold a mapping of keys, "
-                          f"not {type(data).__name__}")
+    data = read_yaml_file(path, "mission file")
     try:
         return mission_from_dict({**data, **(overrides or {})})
     except ConfigError as exc:

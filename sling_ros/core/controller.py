@@ -10,7 +10,8 @@ from typing import NamedTuple
 from . import laws
 from .config import Mission
 from .dynamics import SlingState, hub_swing_frequency, hub_torque_for
-from .phases import HubProfile, MissionSetup, PhaseSequence, WinchSchedule, prepare
+from .phases import (EXACT, HubProfile, MissionSetup, PhaseSequence, Resolution, WinchSchedule,
+                     prepare)
 from .plant import predict_rate
 
 # Fraction of a tracking error (hub rate, tether length) removed per control period,
@@ -41,9 +42,9 @@ class MissionController(PhaseSequence):
     setup : the mission (or its MissionSetup, to share one plan with the caller).
     """
 
-    def __init__(self, setup: Mission | MissionSetup):
+    def __init__(self, setup: Mission | MissionSetup, resolution: Resolution = EXACT):
         setup = prepare(setup)
-        super().__init__(setup)
+        super().__init__(setup, resolution)
         self.mission = setup.mission
         self.plan = setup.plan
         self.params = setup.params

@@ -82,13 +82,15 @@ class End:
     kind: str
     value: float = 0.0
 
-    def reached(self, tau: float, s: SlingState) -> bool:
+    def reached(self, tau: float, s: SlingState, resolution: Resolution = None) -> bool:
         """Whether the phase is over at `tau` s into it, in state `s` (within the
-        tolerances that keep round-off from missing an end by a sample)."""
+        tolerances that keep round-off from missing an end by a sample, or within
+        the `resolution` of a measured state if coarser)."""
+        res = resolution or EXACT
         if self.kind == End.LENGTH:
-            return s.length >= self.value - LENGTH_TOL * self.value
+            return s.length >= self.value - max(LENGTH_TOL * self.value, res.length)
         if self.kind == End.RATE:
-            return s.theta_dot >= self.value * (1.0 - RATE_TOL)
+            return s.theta_dot >= self.value - max(RATE_TOL * self.value, res.rate)
         if self.kind == End.TIME:
             return tau >= self.value * (1.0 - TIME_TOL)
         return False
@@ -305,14 +307,27 @@ def prepare(ms: Mission | MissionSetup) -> MissionSetup:
     return MissionSetup(ms, pl, params, phases, initial)
 
 
+class Resolution(NamedTuple):
+    """The resolution of a measured state: one count of the winch's encoder (m) and
+    of the hub's velocity (rad/s); a phase whose end is a length or a rate ends
+    within it (a measured length never meets final_length to 1e-9)."""
+
+    length: float = 0.0
+    rate: float = 0.0
+
+
+EXACT = Resolution()
+
+
 class PhaseSequence:
     """The phases of a mission in order, each entered when its predecessor's end is
     reached, with a clock that a hold stops. The controller is one, on the states
     it answers; the supervisor tracks one on the states it measures, so both enter
     each phase on the same sample."""
 
-    def __init__(self, setup: MissionSetup):
+    def __init__(self, setup: MissionSetup, resolution: Resolution = EXACT):
         self.setup = setup
+        self.resolution = resolution
         self._index = -1
         self._phase: Phase | None = None
         self._start = 0.0
@@ -376,6 +391,6 @@ class PhaseSequence:
         """
         if self._phase is None:
             self._advance(t, s)
-        while self._phase.end.reached(t - self._start, s):
+        while self._phase.end.reached(t - self._start, s, self.resolution):
             self._advance(t, s)
         return self._phase, t - self._start

@@ -22,7 +22,7 @@ class Param:
     unit: str
     description: str
     default: Any = REQUIRED
-    kind: type = float
+    kind: type = float  # float, int (a whole number) or str
     low: float = -INF  # bounds of the allowed range
     high: float = INF
     low_open: bool = True  # True: the bound itself is excluded
@@ -53,6 +53,9 @@ class Param:
             raise ConfigError(
                 f"{self.name} = {value!r}: must be a number in {self.range_text()} {self.unit}, "
                 f"not {type(value).__name__}")
+        if self.kind is int and not (isinstance(value, int) or float(value).is_integer()):
+            raise ConfigError(f"{self.name} = {value!r}: must be a whole number in "
+                              f"{self.range_text()} {self.unit}".rstrip())
         value = float(value)
         if math.isnan(value):
             raise ConfigError(f"{self.name} = nan: must be a number in {self.range_text()} {self.unit}")
@@ -61,7 +64,7 @@ class Param:
         if below or above:
             raise ConfigError(f"{self.name} = {fmt(value)}: outside the allowed range "
                               f"{self.range_text()} {self.unit}".rstrip())
-        return value
+        return int(value) if self.kind is int else value
 
 
 def fmt(x: float) -> str:

@@ -15,10 +15,19 @@ CONTROL_I_SCENARIOS = ("A", "B")  # deploy at a constant hub rate (C and D accel
 DEPLOY_MEASURED, DEPLOY_SCHEDULED = "measured", "scheduled"
 DEPLOY_LAWS = (DEPLOY_MEASURED, DEPLOY_SCHEDULED)
 
-# How the plant is run: the simulator in lockstep or realtime, or external motor drivers.
-LOCKSTEP, REALTIME, DRIVERS = "lockstep", "realtime", "drivers"
+# How the plant is run: the simulator in lockstep or realtime, or motor drivers: others'
+# (drivers) or sling_drive_node on a rig file's drives, emulated or real (hil), which
+# the other nodes see as drivers mode.
+LOCKSTEP, REALTIME, DRIVERS, HIL = "lockstep", "realtime", "drivers", "hil"
 SIM_MODES = (LOCKSTEP, REALTIME)
-RUN_MODES = (LOCKSTEP, REALTIME, DRIVERS)
+LOOP_MODES = (LOCKSTEP, REALTIME, DRIVERS)  # the nodes' `mode` parameter
+RUN_MODES = LOOP_MODES + (HIL,)  # `sling run --mode`
+DRIVER_MODES = (DRIVERS, HIL)
+
+
+def loop_mode(run_mode: str) -> str:
+    """The mode the nodes run in for a `sling run --mode`."""
+    return DRIVERS if run_mode == HIL else run_mode
 
 # The supervisor's command to the controller.
 MODE_RUN, MODE_HOLD, MODE_ABORT = "run", "hold", "abort"

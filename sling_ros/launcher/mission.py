@@ -20,11 +20,14 @@ from ..core.errors import ConfigError
 from ..core.summary import jsonable
 from ..core.phases import prepare
 from ..core.safety import Prediction, outcome
-from ..core.vocabulary import (DRIVERS, LOCKSTEP, OUTCOME_ABORTED, OUTCOME_COMPLETE,
-                               OUTCOME_DEGRADED, OUTCOME_FAILED, OUTCOME_TRIPPED, RUN_MODES)
-from ..nodes import CONTROLLER, NODES, RECORDER, SIM, SUPERVISOR
-from .processes import (DOMAIN_IDS, RunError, dead, graph, graph_params, ros_domain,
-                        start_nodes, stop_nodes)
+from ..core.vocabulary import (DRIVER_MODES, DRIVERS, HIL, LOCKSTEP, OUTCOME_ABORTED,
+                               OUTCOME_COMPLETE, OUTCOME_DEGRADED, OUTCOME_FAILED,
+                               OUTCOME_TRIPPED, RUN_MODES)
+from ..drives.rig import load_rig
+from ..drives.scaling import Scaling
+from ..nodes import CONTROLLER, DRIVE, NODES, RECORDER, SIM, SUPERVISOR
+from .processes import (DOMAIN_IDS,  RunError, dead, graph, graph_params, ros_domain,
+                        EMULATOR, start_emulator, start_nodes, stop_nodes)
 from ..ros import names
 from .watcher import GraphWatcher
 
@@ -69,13 +72,24 @@ class RunOptions:
             if not (isinstance(value, (int, float)) and 0.0 < value < math.inf):
                 raise RunError(f"{option} {value!r}: must be a finite number of seconds > 0")
         given = {"real_time_factor": self.real_time_factor, **(self.node_options or {})}
-        params = {p.name: p for p in (*SIM.params, *SUPERVISOR.params)}
+        params = {p.name: p for p in (*SIM.params, *DRIVE.params, *SUPERVISOR.params)}
         for name, value in given.items():
             if value is not None:
                 try:
                     params[name].check(value)
                 except ConfigError as exc:
                     raise RunError(f"--{name.replace('_', '-')}: {exc}") from None
+        if self.mode == HIL:
+            if not self.rig:
+                raise RunError("--mode hil needs --rig FILE: the rig file of the drives")
+            try:
+                load_rig(self.rig)
+            except ConfigError as exc:
+                raise RunError(f"--rig: {exc}") from None
+
+    @property
+    def rig(self) -> str | None:
+        return (self.node_options or {}).get("rig")
 
 
 def new_run_dir(runs: Path, scenario: str) -> Path:
@@ -133,8 +147,13 @@ def _run(ms: Mission, opts: RunOptions, progress) -> tuple[int, dict]:
             logs = Path(run_dir or tmp)
             params_path = logs / "params.yaml"
             params_path.write_text(graph_params(ms, opts.mode, opts.real_time_factor,
-                                                opts.node_options, bag, specs).text())
+                                                _node_options(opts), bag, specs).text())
+            emulator = None
+            if opts.mode == HIL and load_rig(opts.rig).emulated:
+                emulator = start_emulator(ms, opts.rig, logs, opts.startup_timeout)
             procs = start_nodes(specs, params_path, domain, logs)
+            if emulator is not None:
+                procs.append(emulator)  # stopped after the nodes, as the plant it is
         except OSError as exc:
             raise RunError(f"cannot write the run's files: {exc}") from None
         try:
@@ -144,7 +163,10 @@ def _run(ms: Mission, opts: RunOptions, progress) -> tuple[int, dict]:
                                                          "error": "interrupted"}
         finally:
             _ignore_signals()  # the plant is safe; stopping and writing are bounded
-            codes = stop_nodes(procs)
+            # the nodes first (the drive node leaves the drives held, then disabled),
+            # the emulated rig last
+            codes = stop_nodes([(n, p) for n, p in procs if n != EMULATOR])
+            codes.update(stop_nodes([(n, p) for n, p in procs if n == EMULATOR]))
         result.update(mode=opts.mode, ros_domain_id=domain, node_exit_codes=codes)
         killed = [n for n, c in codes.items() if c == -signal.SIGKILL]
         if killed:
@@ -161,6 +183,19 @@ def _run(ms: Mission, opts: RunOptions, progress) -> tuple[int, dict]:
                 result["error"] = "; ".join(filter(None, (result.get("error"), (
                     f"summary.json not written: {exc}"))))
         return code, result
+
+
+def _node_options(opts: RunOptions) -> dict:
+    """The nodes' options; in hil mode the measured state's resolution from the rig
+    file unless given (core.phases.Resolution)."""
+    options = dict(opts.node_options or {})
+    if opts.mode == HIL:
+        scale = Scaling(load_rig(opts.rig))
+        for key, value in (("length_resolution", scale.m_per_winch_count),
+                           ("rate_resolution", scale.rad_per_hub_count)):
+            if options.get(key) is None:
+                options[key] = value
+    return options
 
 
 def _tail(path: Path) -> str:
@@ -183,7 +218,7 @@ def _follow(ms: Mission, domain: int, procs, opts: RunOptions, progress) -> tupl
             error = "interrupted during start-up"
         if error:
             return EXIT_STARTUP, {"error": error}
-        if opts.mode == DRIVERS:
+        if opts.mode in DRIVER_MODES:
             watcher.watch_states()
         started = time.monotonic()
         error, code = None, None
@@ -206,7 +241,7 @@ def _follow(ms: Mission, domain: int, procs, opts: RunOptions, progress) -> tupl
         lost = [n for n, c in dead(procs)]
         if lost:
             error = f"node(s) ended during the mission: {dead(procs)}"
-        if opts.mode == DRIVERS:
+        if opts.mode in DRIVER_MODES:
             result["drivers_hold"] = hold = _leave_drivers_holding(ms, watcher, procs)
             if hold["why_not"]:
                 lost.append("the motor drivers' hold")
@@ -237,13 +272,20 @@ def _follow(ms: Mission, domain: int, procs, opts: RunOptions, progress) -> tupl
 def _start(watcher: GraphWatcher, procs, ours: set[str], opts: RunOptions) -> str | None:
     """Wait for the graph and start the mission; what went wrong, if anything."""
     deadline = time.monotonic() + opts.startup_timeout
+    activated = False
     while True:
         watcher.spin()
         if dead(procs):
             return f"node(s) ended during start-up: {dead(procs)}"
-        missing = watcher.missing(ours, opts.mode == DRIVERS)
+        missing = watcher.missing(ours, opts.mode in DRIVER_MODES)
         if not missing:
             break
+        if opts.mode == HIL and not activated:
+            activated = True
+            error = watcher.bring_up(DRIVE.name, deadline)  # configure, then activate
+            if error:
+                return error
+            continue
         if time.monotonic() > deadline:
             return (f"the graph did not come up on ROS domain {watcher.domain} within "
                     f"{opts.startup_timeout:g} s; missing: {', '.join(missing)}")

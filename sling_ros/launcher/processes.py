@@ -15,6 +15,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from ..core.errors import SlingError
+from ..core.vocabulary import loop_mode
 from ..nodes import NODES, PACKAGE, RECORDER, RECORDING, SIM, NodeSpec
 from ..ros.runner import DUMP_STACKS
 
@@ -87,7 +88,7 @@ def graph_params(ms, mode: str, real_time_factor: float = 1.0, options: dict | N
     The recorder writes to `bag` (by default runs/<UTC time>), stamped on sim time
     when the simulator is the plant."""
     from ..ros.params import GraphParams, mission_parameters
-    given = {"mode": mode, "real_time_factor": float(real_time_factor),
+    given = {"mode": loop_mode(mode), "real_time_factor": float(real_time_factor),
              **{k: v for k, v in (options or {}).items() if v is not None}}
     own = {spec.name: {p.name: given[p.name] for p in spec.params if p.name in given}
            for spec in specs}
@@ -113,6 +114,31 @@ def start_nodes(specs, params_path: Path, domain: int, log_dir: Path) -> Procs:
             procs.append((spec.executable, subprocess.Popen(
                 cmd, env=env, stdout=log, stderr=subprocess.STDOUT, preexec_fn=_end_with_parent)))
     return procs
+
+
+EMULATOR = "sling_emulator"  # its log file and its name in node_exit_codes
+
+
+def start_emulator(ms, rig_path: str, log_dir: Path, timeout: float) -> tuple[str, subprocess.Popen]:
+    """`sling emulate` for the rig file (its drives on the mission's plant), once its
+    CAN bridge listens on 127.0.0.1; the plant's own states go to its log."""
+    import yaml
+    mission_path = log_dir / "emulated_mission.yaml"
+    mission_path.write_text(yaml.safe_dump(ms.to_dict(), sort_keys=False))
+    log_path = log_dir / f"{EMULATOR}.log"
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen([executable("sling"), "emulate", "--config", str(mission_path),
+                                 "--rig", str(rig_path)], stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                                preexec_fn=_end_with_parent)
+    deadline = time.monotonic() + timeout
+    while '"ready"' not in log_path.read_text(errors="replace"):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            stop_nodes([(EMULATOR, proc)])
+            raise RunError(f"the drive emulator did not start: "
+                           f"{log_path.read_text(errors='replace')[-2000:]}")
+        time.sleep(0.05)
+    return EMULATOR, proc
 
 
 def stop_nodes(procs: Procs) -> dict[str, int]:

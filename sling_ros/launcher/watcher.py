@@ -16,11 +16,13 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState
 from std_srvs.srv import Trigger
 
 from ..core.dynamics import SlingState
 from ..core.vocabulary import OUTCOME_TRIPPED, WAITING
-from ..nodes import CONTROLLER, RECORDER, SIM, SUPERVISOR
+from ..nodes import CONTROLLER, DRIVE, RECORDER, SIM, SUPERVISOR
 from ..ros import convert, names, qos
 from .processes import Procs, RunError, stop_nodes
 
@@ -140,8 +142,8 @@ class GraphWatcher:
                        # cannot be published before it would reach the bag
                        (f"{RECORDER.name} recording {state}",
                         int(report.get(names.recorded_count_key(state), 0)) >= 1)]
-        if drivers:
-            known = ours | {node.get_name()}
+        if drivers:  # the drivers: any node but ours, or our drive node (hil)
+            known = (ours - {DRIVE.name}) | {node.get_name()}
             publishers = [i for i in pubs[state] if i.node_name not in known]
             reliable = [i for i in publishers
                         if i.qos_profile.reliability == ReliabilityPolicy.RELIABLE]
@@ -164,14 +166,32 @@ class GraphWatcher:
         """Call the supervisor's abort service: (accepted, its message)."""
         return self._call(self._abort, timeout)
 
-    def _call(self, client, timeout: float) -> tuple[bool | None, str]:
+    def bring_up(self, name: str, deadline: float) -> str | None:
+        """Take the lifecycle node `name` through configure and activate; what went
+        wrong, if anything (its log says why a transition failed)."""
+        client = self.node.create_client(ChangeState, f"/{name}/change_state")
+        try:
+            while not client.wait_for_service(timeout_sec=0.2):
+                if time.monotonic() > deadline:
+                    return f"{name}'s lifecycle service did not appear"
+            for transition, label in ((Transition.TRANSITION_CONFIGURE, "configure"),
+                                      (Transition.TRANSITION_ACTIVATE, "activate")):
+                ok, message = self._call(client, max(0.1, deadline - time.monotonic()),
+                                         ChangeState.Request(transition=Transition(id=transition)))
+                if not ok:
+                    return f"{name} refused to {label} ({message or 'see its log'})"
+            return None
+        finally:
+            self.node.destroy_client(client)
+
+    def _call(self, client, timeout: float, request=None) -> tuple[bool | None, str]:
         if not client.wait_for_service(timeout_sec=min(timeout, 1.0)):
             return False, "the service is not available"
-        future = client.call_async(Trigger.Request())
+        future = client.call_async(request or Trigger.Request())
         self._executor.spin_until_future_complete(future, timeout_sec=timeout)
         if not future.done():
             return None, f"no answer within {timeout:g} s"  # it may still be carried out
-        return future.result().success, future.result().message
+        return future.result().success, getattr(future.result(), "message", "")
 
     def drain(self, procs: Procs, timeout: float) -> None:
         """Stop the controller and the simulator, then wait until the recorder's counts

@@ -1,0 +1,327 @@
+"""sling_drive_node: the motor drivers of a real (or emulated) rig, a managed
+lifecycle node that serves the plant's side of the contract (msg_docs/drives.md).
+
+configure: open the bus, identify the drives (0x1018), map their PDOs, set the
+modes and scaling (the rig file, parameter `rig`). activate: NMT operational,
+master heartbeat, both axes enabled; a cycle thread then sends a SYNC every
+control period, publishes /sling/joint_states from the drives' feedback stamped
+with the SYNC's time, and writes each command as it arrives (the drives apply it
+at the next SYNC). Until the first valid command, and whenever none has come for
+`command_timeout`, it holds the sling itself (core SafeHold: winch stopped, hub
+rate held). deactivate: the safe hold until the winch has stopped, then both axes
+disabled. A drive fault, a lost drive, missing feedback or a frozen encoder is an
+error: each axis's quick stop, no more states (the supervisor sees the plant
+lost), ERROR on /diagnostics, and the node goes to UNCONFIGURED. Trigger services
+enable, disable, halt (quick stop) and recover (fault reset into SWITCH ON
+DISABLED; enabling again is a separate `enable`).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from collections import deque
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from sling_ros.core.controller import SafeHold
+from sling_ros.core.errors import SlingError
+from sling_ros.core.phases import prepare
+from sling_ros.core.plant import Measurement, Plant
+from sling_ros.core.simulate import warm_up
+from sling_ros.core.timebase import nanoseconds
+from sling_ros.core.vocabulary import DRIVERS
+from sling_ros.drives import backend_for
+from sling_ros.drives.cia402 import ENABLED
+from sling_ros.drives.monitor import FeedbackMonitor
+from sling_ros.drives.rig import load_rig
+from sling_ros.nodes import CONTROLLER, DRIVE
+from sling_ros.ros import convert, names, qos
+from sling_ros.ros.guard import PublisherGuard
+from sling_ros.ros.params import declare_checked, declare_mission
+from sling_ros.ros.runner import run_node
+
+SPEC = DRIVE
+RESEND_PERIOD = 0.25  # s between samples before the first command
+STOP_WAIT = 5.0  # s of safe hold for the winch to stop before the axes are disabled
+WINCH_STOPPED = 1e-4  # m/s
+
+
+class DriveNode(LifecycleNode):
+    def __init__(self):
+        super().__init__(SPEC.name)
+        self.mission = declare_mission(self)
+        opts = declare_checked(self, SPEC.params)
+        self.rig = load_rig(opts["rig"])  # a bad rig file stops the node here, named
+        self.setup = prepare(self.mission)
+        warm_up(self.setup)
+        self.dt = self.mission.control_period
+        self.command_timeout = opts["command_timeout"] or 3.0 * self.dt
+        self.backend = None
+        self.thread: threading.Thread | None = None
+        self.cycling = threading.Event()
+        self.first_command = threading.Event()
+        self.lock = threading.Lock()  # the backend's command path: executor and cycle thread
+        self.hold = SafeHold(self.setup)
+        self.holding = True  # no command yet: the drive node holds the sling itself
+        self.last_command = -math.inf
+        self.current = deque(maxlen=math.ceil(self.command_timeout / self.dt) + 1)
+        self.latest = None  # the last RigSample
+        self.applied = (0.0, 0.0)  # the command the drives apply until the next SYNC
+        self.identity: dict = {}
+        self.problem = ""  # the error that stopped the drives
+        self.watchdog_events = self.rejected = self.foreign = self.published = 0
+        self.monitor = FeedbackMonitor(self.rig, self.dt)
+        self.state_pub = self.create_publisher(JointState, names.STATE, qos.stream(DRIVERS))
+        self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
+        self.create_subscription(JointState, names.COMMAND, self.on_command,
+                                 qos.loop_input(DRIVERS))
+        self.commanders = PublisherGuard(self, names.COMMAND, {CONTROLLER.name})
+        for name, handler in (("enable", self.srv_enable), ("disable", self.srv_disable),
+                              ("halt", self.srv_halt), ("recover", self.srv_recover)):
+            self.create_service(Trigger, f"{self.get_name()}/{name}", handler)
+        self.create_timer(1.0, self.report)
+
+    # lifecycle
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.backend = backend_for(self.rig, self.dt)
+        try:
+            self.identity = self.backend.configure()
+        except SlingError as exc:
+            return self._refuse("configure", exc)
+        self.problem = ""
+        self.get_logger().info(f"drives found: {self.identity}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        ic = self.setup.initial.state
+        try:
+            self.backend.activate(ic.length, ic.theta)
+        except SlingError as exc:
+            return self._refuse("activate", exc)
+        self.holding, self.last_command = True, -math.inf
+        self.hold.release()
+        self.monitor.reset()
+        self.first_command.clear()
+        self.cycling.set()
+        self.thread = threading.Thread(target=self._cycle, name="bus-cycle", daemon=True)
+        self.thread.start()
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._stop_safely()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._close()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._stop_safely()
+        self._close()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._quick_stop()
+        self._close()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _refuse(self, transition: str, exc: Exception) -> TransitionCallbackReturn:
+        self.problem = f"{transition}: {exc}"
+        self.get_logger().error(self.problem)
+        self._quick_stop()
+        self._close()
+        return TransitionCallbackReturn.FAILURE
+
+    def _close(self) -> None:
+        if self.backend is not None:
+            self.backend.close()
+            self.backend = None
+
+    def destroy_node(self):
+        self._stop_safely()  # a signal ends the node: the drives are left held, then disabled
+        self._close()
+        return super().destroy_node()
+
+    # the bus cycle
+    def _cycle(self) -> None:
+        """Until the first command, a sample every RESEND_PERIOD (the rig at rest, the
+        drives enabled with zero targets); from then on one every control period."""
+        while self.cycling.is_set() and not self.first_command.is_set():
+            if not self._cycle_once():
+                return
+            self.first_command.wait(RESEND_PERIOD)
+        start, k = time.monotonic(), 0
+        while self.cycling.is_set():
+            k += 1
+            time.sleep(max(0.0, start + k * self.dt - time.monotonic()))
+            if not self._cycle_once():
+                return
+
+    def _cycle_once(self) -> bool:
+        """One SYNC: publish the sample, hold the sling if commands are stale; False
+        after an error of the rig."""
+        try:
+            sample = self.backend.cycle()
+            trouble = self.monitor.check(sample, self.backend.status(),
+                                         moving=self.first_command.is_set())
+        except (SlingError, AttributeError) as exc:
+            trouble = str(exc)
+        if trouble:
+            self._fail(trouble)
+            return False
+        self.latest = sample
+        m = Measurement(sample.state, sample.torque, sample.tension, 0.0, 0.0, 0.0, 0.0)
+        self.current.append(nanoseconds(sample.time))
+        try:
+            self.state_pub.publish(convert.state_message(sample.time, m))
+            self.published += 1
+        except RCLError:  # the node is shutting down: the hold goes on without states
+            pass
+        if self.first_command.is_set() and \
+                time.monotonic() - self.last_command > self.command_timeout:
+            if not self.holding:
+                self.holding = True
+                self.watchdog_events += 1
+                self.get_logger().error(f"no valid command for {self.command_timeout:g} s: "
+                                        "holding the sling safely")
+            # the drives apply a command from the next SYNC on: hold the state the one
+            # they apply now leads to (a deadbeat hold on the delayed plant oscillates)
+            ahead = Plant(self.setup.params, sample.state)
+            ahead.step(self.dt, *self.applied)
+            with self.lock:
+                self._command(*self.hold.command(ahead.state))
+        return True
+
+    def _command(self, torque: float, winch_rate: float) -> None:
+        """To the drives (under self.lock): applied from the next SYNC on."""
+        self.backend.command(torque, winch_rate)
+        self.applied = (torque, winch_rate)
+
+    def _fail(self, why: str) -> None:
+        """An error of the rig: each axis's quick stop, and no more states."""
+        self.cycling.clear()
+        self.problem = why
+        self.get_logger().error(f"drives stopped: {why}")
+        self._quick_stop()
+
+    def _quick_stop(self) -> None:
+        if self.backend is None:
+            return
+        try:
+            self.backend.quick_stop()
+        except SlingError as exc:
+            self.get_logger().error(f"quick stop: {exc}")
+
+    def _stop_safely(self) -> None:
+        """The safe hold until the winch has stopped, then both axes disabled."""
+        if not self.cycling.is_set():
+            return
+        self.last_command = -math.inf  # commands no longer count: the hold takes over
+        deadline = time.monotonic() + STOP_WAIT
+        while time.monotonic() < deadline and self.cycling.is_set():
+            latest = self.latest
+            if self.holding and latest is not None and \
+                    abs(latest.state.length_rate) < WINCH_STOPPED:
+                break
+            time.sleep(self.dt)
+        self.cycling.clear()
+        if self.thread is not None:
+            self.thread.join(timeout=1.0)
+        try:
+            self.backend.disable()
+        except SlingError as exc:
+            self.get_logger().error(f"disable: {exc}; quick stop")
+            self._quick_stop()
+
+    # commands
+    def on_command(self, msg: JointState) -> None:
+        if not self.cycling.is_set():
+            return
+        if self.commanders.foreign():
+            self.foreign += 1
+            return
+        try:
+            stamp_ns, torque, rate = convert.command_from_message(msg)
+        except convert.MessageError as exc:
+            self.rejected += 1
+            self.problem = str(exc)
+            return
+        if not (math.isfinite(torque) and math.isfinite(rate)) or stamp_ns not in self.current:
+            self.rejected += 1
+            return
+        with self.lock:
+            self._command(torque, rate)
+        self.last_command = time.monotonic()
+        self.first_command.set()
+        if self.holding:
+            self.holding = False
+            self.hold.release()
+
+    # services
+    def _service(self, response, action, done: str):
+        if self.backend is None:
+            response.success, response.message = False, "not configured"
+            return response
+        try:
+            action()
+            response.success, response.message = True, done
+        except SlingError as exc:
+            response.success, response.message = False, str(exc)
+        return response
+
+    def srv_enable(self, request, response):
+        return self._service(response, self.backend.enable if self.backend else None,
+                             "OPERATION ENABLED")
+
+    def srv_disable(self, request, response):
+        return self._service(response, self.backend.disable if self.backend else None, "disabled")
+
+    def srv_halt(self, request, response):
+        return self._service(response, self.backend.quick_stop if self.backend else None,
+                             "quick stop")
+
+    def srv_recover(self, request, response):
+        return self._service(response, self.backend.fault_reset if self.backend else None,
+                             "fault reset: SWITCH ON DISABLED; enable is separate")
+
+    # diagnostics
+    def report(self) -> None:
+        array = DiagnosticArray()
+        status = self.backend.status() if self.backend else {}
+        for axis, st in status.items():
+            level = DiagnosticStatus.OK if st.state == ENABLED else DiagnosticStatus.WARN
+            if st.state.startswith("FAULT") or st.heartbeat_age > self.rig.timing["heartbeat_timeout"]:
+                level = DiagnosticStatus.ERROR
+            array.status.append(convert.status(f"{self.get_name()}/{axis}", level, st.state, {
+                "nmt": st.nmt, "mode": st.mode, "error_code": f"0x{st.error_code:04X}",
+                "emcy": "; ".join(st.emcy) or "none", "heartbeat_age_s": f"{st.heartbeat_age:.3f}"}))
+        level = DiagnosticStatus.ERROR if self.problem else (
+            DiagnosticStatus.WARN if self.holding and self.cycling.is_set() else DiagnosticStatus.OK)
+        message = self.problem or ("holding the sling (no valid command)" if self.holding
+                                   and self.cycling.is_set() else "cycling" if
+                                   self.cycling.is_set() else "idle")
+        timing = {}
+        if self.backend is not None and hasattr(self.backend, "command_latency"):
+            lat = self.backend.command_latency
+            timing = {f"sync_to_command_{q}_ms": f"{1e3 * lat.percentile(n):.4g}"
+                      for q, n in (("p50", 50), ("p99", 99), ("max", 100))}
+            timing.update(cycles=self.backend.cycles, missed_cycles=self.backend.missed)
+        array.status.append(convert.status(self.get_name(), level, message, {
+            "published_states": self.published, names.WATCHDOG_EVENTS_KEY: self.watchdog_events,
+            "rejected_commands": self.rejected, "foreign_commands": self.foreign, **timing}))
+        self.commanders.refresh()
+        self.diag_pub.publish(array)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(DriveNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

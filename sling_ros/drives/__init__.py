@@ -1,0 +1,14 @@
+"""The drive layer, without rclpy: the rig file, unit scaling, the backends (CiA-402)
+and emulated drives backed by the core's plant (msg_docs/drives.md)."""
+from __future__ import annotations
+
+from .drive import Backend
+from .rig import CIA402, Rig
+
+
+def backend_for(rig: Rig, control_period: float) -> Backend:
+    """The backend the rig file names."""
+    if rig.backend == CIA402:
+        from .cia402 import Cia402Backend
+        return Cia402Backend(rig, control_period)
+    raise ValueError(f"backend {rig.backend!r} is not built")

@@ -1,0 +1,79 @@
+"""The emulator as a process (`sling emulate`): the rig's emulated drives on a
+virtual CAN channel, served to other processes by python-can-remote bound to
+127.0.0.1 only (the port of the rig's ws://127.0.0.1:<port>/ channel).
+
+It prints one JSON line when the bridge listens ({"ready": ...}), then the plant's
+own state every `report_period` ({"state": ...}), so a test or an operator sees
+what the rig does whatever the driver says. Faults are injected on its standard
+input, one per line: `fault hub [code]`, `freeze hub|winch|tether_angle`,
+`silence`."""
+from __future__ import annotations
+
+import json
+import select
+import sys
+import threading
+
+from can_remote.server import RemoteServer
+
+from ..core.config import Mission
+from .emulator import ENCODERS, EmulatedRig
+from .rig import Rig, remote_port
+
+HOST = "127.0.0.1"  # never another address: the bus stays on this machine
+
+
+def _inject(emulator: EmulatedRig, line: str) -> str:
+    words = line.split()
+    if not words:
+        return ""
+    try:
+        if words[0] == "fault" and len(words) in (2, 3):
+            emulator.fault(words[1], int(words[2], 0) if len(words) == 3 else 0x1000)
+        elif words[0] == "freeze" and len(words) == 2 and words[1] in ENCODERS:
+            emulator.freeze(words[1])
+        elif words == ["silence"]:
+            emulator.silence()
+        else:
+            return f"unknown fault {line.strip()!r}: fault hub|winch [code], freeze " \
+                   f"{'|'.join(ENCODERS)}, silence"
+    except (KeyError, ValueError) as exc:
+        return f"{line.strip()!r}: {exc}"
+    return ""
+
+
+def serve(rig: Rig, mission: Mission, report_period: float = 0.1, out=sys.stdout,
+          commands=sys.stdin, stop: threading.Event | None = None) -> None:
+    """Run the emulated rig and its bridge until `stop` is set (or SIGINT)."""
+    port = remote_port(rig.bus["channel"])
+    channel = f"sling-emulator-{port}"
+    emulator = EmulatedRig(rig, mission, channel=channel)
+    server = RemoteServer(host=HOST, port=port, interface="virtual", channel=channel,
+                          receive_own_messages=False)
+    bridge = threading.Thread(target=server.serve_forever, name="can-bridge", daemon=True)
+    bridge.start()
+    stop = stop or threading.Event()
+
+    def say(**what):
+        out.write(json.dumps(what) + "\n")
+        out.flush()
+
+    say(ready={"host": HOST, "port": port, "backend": rig.backend})
+    try:
+        while not stop.is_set():
+            if commands is None:
+                stop.wait(report_period)
+            elif select.select([commands], [], [], report_period)[0]:
+                line = commands.readline()
+                if not line:  # end of input: no more faults
+                    commands = None
+                else:
+                    problem = _inject(emulator, line)
+                    say(**({"error": problem} if problem else {"injected": line.strip()}))
+            say(state=emulator.true_state())
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.shutdown()
+        server.server_close()
+        emulator.close()
