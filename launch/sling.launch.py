@@ -28,8 +28,8 @@ from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
-from sling_ros.core.vocabulary import LOCKSTEP, RUN_MODES
-from sling_ros.nodes import NODES, PACKAGE, RECORDING, SIM
+from sling_ros.core.vocabulary import LOCKSTEP, LOOP_MODES
+from sling_ros.nodes import LAUNCHED, PACKAGE, RECORDING, SIM
 
 DEFAULT_MISSION = ("config", "ros", "paper_fig4.params.yaml")
 
@@ -48,17 +48,17 @@ def generate_launch_description():
             "mission", default_value=os.path.join(share, *DEFAULT_MISSION),
             description="ROS params file with the mission parameters of every node"),
         DeclareLaunchArgument(
-            "mode", default_value=LOCKSTEP, choices=list(RUN_MODES),
+            "mode", default_value=LOCKSTEP, choices=list(LOOP_MODES),
             description="lockstep or realtime: the simulator is the plant; drivers: motor "
                         "drivers already on this domain are"),
     ]
-    for spec in NODES:
+    for spec in LAUNCHED:
         parameters = [mission]
         if spec.param("mode") is not None:
             parameters.append({"mode": mode})
         if spec.role == RECORDING:  # receive times on sim time only when the simulator runs
             parameters.append({"use_sim_time": _mode_in(mode, SIM.modes)})
-        condition = None if set(spec.modes) == set(RUN_MODES) else IfCondition(
+        condition = None if set(LOOP_MODES) <= set(spec.modes) else IfCondition(
             _mode_in(mode, spec.modes))
         actions.append(Node(package=PACKAGE, executable=spec.executable, name=spec.name,
                             parameters=parameters, output="screen", condition=condition))

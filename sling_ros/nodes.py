@@ -131,3 +131,5 @@ RECORDER = NodeSpec(
     "every topic of the contract into a rosbag2 bag (MCAP)")
 
 NODES = (SIM, DRIVE, CONTROLLER, SUPERVISOR, RECORDER)
+# what the launch file starts: the drive node is brought up by `sling run --mode hil`
+LAUNCHED = tuple(spec for spec in NODES if set(spec.modes) & set(LOOP_MODES))

@@ -305,7 +305,17 @@ class Cia402Backend(Backend):
             axis.node.nmt.state = "OPERATIONAL"
         self.zero = (angle_at_zero, length_at_zero)
         self.enable()
-        self.cycle()  # the first feedback: where the positions' zero is
+        # the first whole feedback: where the positions' zero is (a drive just started
+        # may miss the first SYNC)
+        deadline = time.monotonic() + self.rig.timing["state_timeout"]
+        while True:
+            try:
+                if not self.cycle().missing:
+                    break
+            except DriveError:
+                if time.monotonic() > deadline:
+                    raise
+            time.sleep(self.period)
 
     def cycle(self) -> RigSample:
         """Send a SYNC, wait for the TPDOs, convert."""

@@ -18,13 +18,13 @@ from sensor_msgs.msg import JointState
 from sling_ros.launcher.processes import graph_params as launcher_params, ros_domain
 from sling_ros.core.config import SCHEMA
 from sling_ros.core.errors import ConfigError
-from sling_ros.nodes import CONTROLLER, NODES
+from sling_ros.nodes import CONTROLLER, DRIVE, NODES
 from sling_ros.ros import convert, names, qos
 from sling_recorder_node.node import RecorderNode
 from sling_supervisor_node.node import SupervisorNode
 from sling_control_node.node import ControlNode
 from sling_sim_node.node import SimNode
-from tests.conftest import ROOT, mission
+from tests.conftest import CONFIG, ROOT, mission
 
 DOCS = ROOT / "msg_docs" / "interfaces.md"
 
@@ -57,7 +57,9 @@ def ros(tmp_path):
 
 def graph_params(bag=None, **changes):
     """Every node's parameters for the lab mission (the recorder writes to `bag`)."""
-    return launcher_params(mission("lab_tabletop", **changes), "lockstep", bag=bag)
+    params = launcher_params(mission("lab_tabletop", **changes), "lockstep", bag=bag)
+    params.nodes[DRIVE.name]["rig"] = str(CONFIG / "drives" / "cia402_emulated.yaml")
+    return params
 
 
 def documented_table(section: str) -> list[list[str]]:
@@ -72,6 +74,8 @@ def test_msg_docs_names_exactly_what_the_nodes_declare(ros, tmp_path):
     try:
         topics = {e.topic_name for n in nodes for e in (*n.publishers, *n.subscriptions)
                   } - {"/parameter_events", "/rosout"}  # every node's infrastructure
+        topics = {t for t in topics  # and the lifecycle's (/sling_drive/transition_event)
+                  if not any(t.startswith(f"/{n.get_name()}/") for n in nodes)}
         services = {n.resolve_service_name(s.srv_name) for n in nodes for s in n.services}
         services = {s for s in services
                     if not any(s.startswith(f"/{n.get_name()}/") for n in nodes)}  # parameters

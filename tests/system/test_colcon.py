@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from sling_ros.core.vocabulary import RUN_MODES
-from sling_ros.nodes import NODES, RECORDER, SIM
+from sling_ros.core.vocabulary import LOOP_MODES
+from sling_ros.nodes import LAUNCHED, NODES, RECORDER, SIM
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = "sling_ros"
@@ -180,11 +180,11 @@ def test_installed_launch_file_starts_every_node(built, monkeypatch):
     if (ROOT / "config" / "ros" / "paper_fig4.params.yaml").exists():
         assert default_mission.is_file()
     assert args["mode"]["default_value"] == "lockstep"
-    assert set(args["mode"]["choices"]) == set(RUN_MODES)
+    assert set(args["mode"]["choices"]) == set(LOOP_MODES)
 
     nodes = [a.kwargs for a in actions if isinstance(a, mods["launch_ros.actions"].Node)]
-    assert [(n["executable"], n["name"]) for n in nodes] == [(s.executable, s.name) for s in NODES]
-    for node, spec_ in zip(nodes, NODES):
+    assert [(n["executable"], n["name"]) for n in nodes] == [(s.executable, s.name) for s in LAUNCHED]
+    for node, spec_ in zip(nodes, LAUNCHED):
         assert node["package"] == PACKAGE and node["output"] == "screen"
         mission, *rest = node["parameters"]
         assert isinstance(mission, _LaunchConfiguration) and mission.name == "mission"
@@ -196,18 +196,18 @@ def test_installed_launch_file_starts_every_node(built, monkeypatch):
             if key == "mode":
                 assert value.name == "mode"
             else:  # use_sim_time: in the modes the simulator runs in
-                assert evaluate(value) == {m: m in SIM.modes for m in RUN_MODES}
+                assert evaluate(value) == {m: m in SIM.modes for m in LOOP_MODES}
     assert sum(1 for n in nodes if any("mode" in d for d in n["parameters"][1:])) == sum(
-        1 for spec_ in NODES if spec_.param("mode")) >= 3  # the plant, controller, supervisor
+        1 for spec_ in LAUNCHED if spec_.param("mode")) >= 3  # the plant, controller, supervisor
     # mode:=drivers leaves out the simulator and nothing else
     conditional = {n["executable"]: n["condition"] for n in nodes if n["condition"] is not None}
     assert list(conditional) == [SIM.executable]
     (expression,) = conditional[SIM.executable].args
-    assert evaluate(expression) == {m: m in SIM.modes for m in RUN_MODES}
+    assert evaluate(expression) == {m: m in SIM.modes for m in LOOP_MODES}
 
 
 def evaluate(expression) -> dict[str, bool]:
     """A recorded PythonExpression of the mode argument, evaluated for every mode."""
     (parts,) = expression.args
     return {mode: eval("".join(mode if isinstance(p, _LaunchConfiguration) else p  # noqa: S307
-                               for p in parts)) for mode in RUN_MODES}
+                               for p in parts)) for mode in LOOP_MODES}

@@ -1,0 +1,238 @@
+"""The CiA-402 backend against its emulator, in one process on python-can's virtual
+bus (each test a channel of its own): bring-up, the state machine, faults. What the
+rig does is read from the emulator's own plant, not from what the driver says."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from sling_ros.core.errors import ConfigError
+from sling_ros.core.phases import prepare
+from sling_ros.drives.cia402 import (ENABLED, FAULT, QUICK_STOP_ACTIVE, SWITCH_ON_DISABLED,
+                                     Cia402Backend, state_of)
+from sling_ros.drives.drive import DriveError
+from sling_ros.drives.emulator import EmulatedRig
+from sling_ros.drives.monitor import FeedbackMonitor
+from sling_ros.drives.rig import load_rig, rig_from_dict
+from sling_ros.drives.scaling import Scaling, to_int32, unwrap
+from tests.conftest import CONFIG, mission
+
+RIG = CONFIG / "drives" / "cia402_emulated.yaml"
+LAB = mission("lab_tabletop")
+
+
+def rig_on(channel: str, **changes):
+    data = load_rig(RIG).to_dict()
+    data["bus"].update(interface="virtual", channel=channel)
+    for key, value in changes.items():
+        section, name = key.split("__")
+        data[section][name] = value
+    return rig_from_dict(data, str(RIG))
+
+
+@pytest.fixture
+def bench(request):
+    """(emulated rig, configured backend) on a channel of the test's own."""
+    rig = rig_on(request.node.name)
+    emulator = EmulatedRig(rig, LAB)
+    backend = Cia402Backend(rig, LAB.control_period)
+    try:
+        yield emulator, backend
+    finally:
+        backend.close()
+        emulator.close()
+
+
+def activate(backend: Cia402Backend) -> None:
+    ic = prepare(LAB).initial.state
+    backend.configure()
+    backend.activate(ic.length, ic.theta)
+
+
+def cycle(backend, seconds: float, torque: float = 0.0, rate: float = 0.0):
+    samples = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        samples.append(backend.cycle())
+        backend.command(torque, rate)
+        time.sleep(LAB.control_period / 2)
+    return samples
+
+
+def wait_for(condition, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.01)
+
+
+def test_bring_up_from_power_on_enables_both_axes_in_their_cyclic_modes(bench):
+    emulator, backend = bench
+    identity = backend.configure()
+    assert identity["hub"]["vendor_id"] == 0x534 and identity["winch"]["product_code"] == 0x402001
+    ic = prepare(LAB).initial.state
+    backend.activate(ic.length, ic.theta)
+    status = backend.status()
+    assert status["hub"].state == status["winch"].state == ENABLED
+    assert (status["hub"].mode, status["winch"].mode) == (10, 9)  # CST, CSV, read back
+    # the PDO map the driver wrote is what the emulated drive transmits
+    assert [v.index for v in emulator.drives["winch"].node.tpdo[3].map] == [0x2110]
+    sample = backend.cycle()
+    assert sample.missing == ()
+    assert sample.state.length == pytest.approx(ic.length, abs=2e-6)
+    assert sample.state.theta_dot == pytest.approx(ic.theta_dot, abs=1e-3)
+
+
+def test_commands_move_the_plant_and_feedback_follows_it(bench):
+    emulator, backend = bench
+    activate(backend)
+    samples = cycle(backend, 0.5, torque=0.01, rate=0.05)
+    truth = emulator.true_state()
+    assert truth["length_rate"] == pytest.approx(0.05, rel=1e-4)  # the winch obeyed
+    last = samples[-1].state
+    assert last.length == pytest.approx(truth["length"], abs=0.05 * 0.02)  # within a period
+    assert samples[-1].torque == pytest.approx(0.01, abs=0.5e-3)  # one torque quantum
+
+
+def test_a_wrong_identity_is_refused_before_anything_moves(request):
+    rig = rig_on(request.node.name, hub__vendor_id=0x1234)
+    emulator = EmulatedRig(rig, LAB)
+    backend = Cia402Backend(rig, LAB.control_period)
+    try:
+        with pytest.raises(DriveError, match="0x1018 vendor_id is 0x00000534, the rig file "
+                                              "names 0x00001234"):
+            backend.configure()
+        assert emulator.drives["hub"].state == SWITCH_ON_DISABLED
+    finally:
+        backend.close()
+        emulator.close()
+
+
+def test_no_drive_on_the_bus_is_named_within_the_boot_timeout(request):
+    rig = rig_on(request.node.name, timing__boot_timeout=0.3)
+    backend = Cia402Backend(rig, LAB.control_period)
+    try:
+        with pytest.raises(DriveError, match=r"hub \(node 1\): no boot-up or heartbeat within 0.3 s"):
+            backend.configure()
+    finally:
+        backend.close()
+
+
+def test_an_emcy_fault_is_explained_and_recover_does_not_re_enable(bench):
+    emulator, backend = bench
+    activate(backend)
+    monitor = FeedbackMonitor(backend.rig, LAB.control_period)
+    emulator.fault("hub", 0x2310)  # CiA-301: continuous over-current
+    wait_for(lambda: backend.status()["hub"].emcy, 1.0, "the EMCY")
+    sample = backend.cycle()
+    problem = monitor.check(sample, backend.status())
+    assert problem.startswith("hub drive in FAULT, EMCY 0x2310")
+    assert emulator.true_state()["torque"] == 0.0 or emulator.drives["hub"].state == FAULT
+    backend.fault_reset()
+    assert backend.axes["hub"].state() == SWITCH_ON_DISABLED
+    cycle(backend, 0.2)  # cycles with commands do not enable it either
+    assert emulator.drives["hub"].state == SWITCH_ON_DISABLED
+    backend.enable()  # the operator's explicit enable
+    assert emulator.drives["hub"].state == ENABLED
+
+
+def test_enable_in_fault_is_refused_with_the_fault(bench):
+    emulator, backend = bench
+    activate(backend)
+    emulator.fault("winch", 0x7305)
+    wait_for(lambda: backend.status()["winch"].emcy, 1.0, "the EMCY")
+    with pytest.raises(DriveError, match="winch: in FAULT .*0x7305.*recover"):
+        backend.enable()
+
+
+def test_a_lost_master_heartbeat_makes_each_drive_quick_stop_by_itself(bench):
+    emulator, backend = bench
+    activate(backend)
+    cycle(backend, 0.3, rate=0.05)
+    assert emulator.true_state()["length_rate"] > 0.04
+    backend.close()  # the master's heartbeat and SYNC stop: as a driver that died
+    timeout = backend.rig.timing["heartbeat_timeout"]
+    wait_for(lambda: emulator.true_state()["winch_state"] == QUICK_STOP_ACTIVE, timeout + 1.0,
+             "the winch's quick stop")
+    # the winch holds (brake) within the drive's next cycle: it does not pay out
+    wait_for(lambda: emulator.true_state()["length_rate"] == 0.0, 0.1, "the winch stopped")
+    truth = emulator.true_state()
+    before = truth["theta_dot"]
+    time.sleep(0.3)  # the hub ramps down at its quick-stop deceleration, by the drive's own cycle
+    after = emulator.true_state()
+    assert after["free_steps"] > 0 and after["theta_dot"] < before
+    assert after["length"] == pytest.approx(truth["length"], abs=1e-9)
+
+
+def test_bus_silence_is_missing_feedback_and_the_drives_stop(bench):
+    emulator, backend = bench
+    activate(backend)
+    monitor = FeedbackMonitor(backend.rig, LAB.control_period)
+    cycle(backend, 0.2, rate=0.05)
+    emulator.silence()
+    problems = [monitor.check(backend.cycle(), backend.status()) for _ in range(5)]
+    assert any("no feedback for 3 cycles" in p or "no heartbeat" in p for p in problems), problems
+    wait_for(lambda: emulator.true_state()["winch_state"] == QUICK_STOP_ACTIVE, 2.0,
+             "the drives' own quick stop")
+    wait_for(lambda: emulator.true_state()["length_rate"] == 0.0, 0.1, "the winch stopped")
+
+
+def test_a_frozen_encoder_of_a_moving_axis_is_found(bench):
+    emulator, backend = bench
+    activate(backend)
+    monitor = FeedbackMonitor(backend.rig, LAB.control_period)
+    for sample in cycle(backend, 0.2, rate=0.05):
+        assert monitor.check(sample, backend.status()) == ""
+    emulator.freeze("winch")
+    found = ""
+    for _ in range(10):
+        found = found or monitor.check(backend.cycle(), backend.status())
+        backend.command(0.0, 0.05)
+    assert found.startswith("winch encoder frozen")
+
+
+def test_scaling_round_trips_and_int32_wraps():
+    s = Scaling(load_rig(RIG))
+    assert s.hub_torque(s.hub_torque_command(0.1234)) == pytest.approx(0.1234, abs=0.25e-3)
+    assert s.hub_torque_command(10.0) == 1000  # saturates at max_torque
+    assert s.length(s.winch_counts(0.7, 0.005), 0.005) == pytest.approx(0.7, abs=2e-6)
+    assert unwrap(2**31 - 10, to_int32(2**31 + 5)) == 2**31 + 5
+    assert state_of(0x0627) == ENABLED and state_of(0x0008) == FAULT
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"backend": "profibus"}, "backend = 'profibus': must be one of cia402"),
+    ({"hub": {"node_id": 0}}, "hub.node_id = 0: outside the allowed range (0, 127]"),
+    ({"winch": {"node_id": 1}}, "the node ids must differ"),
+    ({"hub": {"gear_ratio": -2}}, "hub.gear_ratio = -2: outside the allowed range (0, .inf)"),
+    ({"hub": {"counts_per_rev": 4096.5}}, "hub.counts_per_rev = 4096.5: must be a whole number"),
+    ({"winch": {"quick_stop": "ramp"}}, "winch.quick_stop = 'ramp': must be hold"),
+    ({"winch": {"drum_radius": None}}, "missing key winch.drum_radius"),
+    ({"bus": {"interface": "udp_multicast"}}, "bus.interface = 'udp_multicast': must be one of"),
+    ({"bus": {"channel": "ws://10.0.0.5:54701/"}}, "a remote bus must be on this machine"),
+    ({"timing": {"heartbeat_timeout": 0.06}}, "timing.heartbeat_timeout = 0.06: must be at least"),
+    ({"tension": {"drive": "payload"}}, "tension.drive = 'payload': must be one of hub, winch"),
+    ({"tension": {"sample_rate": 0}}, "tension.sample_rate = 0: outside the allowed range"),
+    ({"emulated": "yes"}, "emulated = 'yes': must be true or false"),
+    ({"eds": "missing.eds"}, "eds = 'missing.eds': no such file beside the rig file"),
+    ({"hub": {"torque_constant": 1}}, "unknown key(s) hub.torque_constant"),
+])
+def test_a_bad_rig_file_is_refused_naming_the_key(tmp_path: Path, change, message):
+    data = load_rig(RIG).to_dict()
+    for key, value in change.items():
+        if isinstance(value, dict):
+            data[key].update(value)
+        else:
+            data[key] = value
+    with pytest.raises(ConfigError) as err:
+        rig_from_dict(data, str(RIG))
+    assert message in str(err.value)
+
+
+def test_a_rig_file_that_is_not_yaml_is_named(tmp_path: Path):
+    bad = tmp_path / "rig.yaml"
+    bad.write_text("backend: [cia402\n")
+    with pytest.raises(ConfigError, match=f"rig file '{bad}' is not valid YAML"):
+        load_rig(bad)

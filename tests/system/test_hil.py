@@ -1,0 +1,92 @@
+"""`sling run --mode hil` through the whole CAN stack: sling_drive_node talking
+CANopen to the emulated CiA-402 drives of `sling emulate` over python-can-remote on
+127.0.0.1, the drives backed by the core's plant. What the rig does afterwards is
+read from the emulator's own log of its plant."""
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from tests.conftest import CONFIG, closed_loop
+from tests.processes import child, end, explicit_domain, sling_command
+
+RIG = CONFIG / "drives" / "cia402_emulated.yaml"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def rig_file(tmp_path: Path) -> Path:
+    """The shipped rig on a port of the test's own (beside its EDS)."""
+    data = yaml.safe_load(RIG.read_text())
+    data["bus"]["channel"] = f"ws://127.0.0.1:{free_port()}/"
+    data["eds"] = str((RIG.parent / data["eds"]).resolve())
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def emulator_states(run_dir: Path) -> list[dict]:
+    lines = (run_dir / "sling_emulator.log").read_text().splitlines()
+    return [json.loads(line)["state"] for line in lines if line.startswith('{"state"')]
+
+
+def hil(tmp_path: Path, *args: str) -> list[str]:
+    return sling_command("lab_tabletop", "--mode", "hil", "--rig", str(rig_file(tmp_path)),
+                         "--domain", str(explicit_domain()), "--runs-dir", str(tmp_path / "runs"),
+                         "--timeout", "120", *args)
+
+
+def test_the_lab_mission_completes_through_the_can_stack_and_matches_the_offline_run(tmp_path):
+    out = subprocess.run(hil(tmp_path), capture_output=True, text=True, timeout=240)
+    result = json.loads(out.stdout)
+    assert out.returncode == 0 and result["outcome"] == "complete", (result.get("error"),
+                                                                     result.get("violations"))
+    offline = closed_loop("lab_tabletop").summary
+    # what the imperfections explain: one control period of transport delay (a
+    # cyclic synchronous drive applies a command at the next SYNC), the torque
+    # quantum of 0.5 mN m, encoder counts (the final spin ends within one count of
+    # hub velocity, 0.4 mrad/s), an 80 SPS load cell with 0.3 mN noise. The peak
+    # tension comes at the end of the final spin, where it depends on the tether's
+    # swing, whose phase the delay shifts: measured 1.4 % and 3.2 % low in two runs.
+    assert result["mission_time_s"] == pytest.approx(offline["mission_time_s"], abs=0.05)
+    assert result["peak_tension_N"] == pytest.approx(offline["peak_tension_N"], rel=0.05)
+    assert result["final_kinetic_energy_J"] == pytest.approx(offline["final_kinetic_energy_J"],
+                                                             rel=0.03)
+    assert result["drivers_hold"]["why_not"] is None
+    assert result["node_exit_codes"] == {n: 0 for n in result["node_exit_codes"]}
+    # the plant's own last states: the winch still, both drives disabled by the drive
+    # node's deactivation (READY TO SWITCH ON), not left enabled
+    last = emulator_states(Path(result["run_dir"]))[-1]
+    assert last["length_rate"] == 0.0 and last["length"] == pytest.approx(1.0, abs=1e-6)
+    assert last["hub_state"] == last["winch_state"] == "READY TO SWITCH ON"
+
+
+def test_a_killed_drive_node_leaves_the_drives_quick_stopping_by_themselves(tmp_path):
+    run = subprocess.Popen(hil(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True)
+    try:
+        drive = child(run, "sling_drive_node")
+        time.sleep(8.0)  # into the deployment, the winch reeling out
+        subprocess.run(["kill", "-KILL", str(drive)], check=True)
+        out, err = run.communicate(timeout=120)
+    finally:
+        end(run)
+    result = json.loads(out)
+    assert run.returncode == 5 and result["outcome"] == "failed", err
+    states = emulator_states(Path(result["run_dir"]))
+    moving = [s for s in states if s["length_rate"] > 0.01]
+    assert moving, "the winch never moved"
+    last = states[-1]
+    assert last["winch_state"] == "QUICK STOP ACTIVE" and last["length_rate"] == 0.0
+    assert last["length"] < 1.0  # stopped mid-deployment: held, not paid out
+    assert last["hub_state"] in ("QUICK STOP ACTIVE", "SWITCH ON DISABLED")
