@@ -65,10 +65,12 @@ def test_the_lab_mission_completes_through_the_can_stack_and_matches_the_offline
     assert result["drivers_hold"]["why_not"] is None
     assert result["node_exit_codes"] == {n: 0 for n in result["node_exit_codes"]}
     # the plant's own last states: the winch still, both drives disabled by the drive
-    # node's deactivation (READY TO SWITCH ON), not left enabled
+    # node's deactivation (READY TO SWITCH ON; SWITCH ON DISABLED once their heartbeat
+    # consumer has seen the driver go), never left enabled
     last = emulator_states(Path(result["run_dir"]))[-1]
     assert last["length_rate"] == 0.0 and last["length"] == pytest.approx(1.0, abs=1e-6)
-    assert last["hub_state"] == last["winch_state"] == "READY TO SWITCH ON"
+    for axis in ("hub", "winch"):
+        assert last[f"{axis}_state"] in ("READY TO SWITCH ON", "SWITCH ON DISABLED")
 
 
 def test_a_killed_drive_node_leaves_the_drives_quick_stopping_by_themselves(tmp_path):
