@@ -33,6 +33,7 @@ from sling_ros.core.controller import SafeHold
 from sling_ros.core.errors import SlingError
 from sling_ros.core.phases import prepare
 from sling_ros.core.plant import Measurement, Plant
+from sling_ros.core.safety import LatencyHistogram
 from sling_ros.core.simulate import warm_up
 from sling_ros.core.timebase import nanoseconds
 from sling_ros.core.vocabulary import DRIVERS
@@ -77,6 +78,7 @@ class DriveNode(LifecycleNode):
         self.problem = ""  # the error that stopped the drives
         self.watchdog_events = self.rejected = self.foreign = self.published = 0
         self.monitor = FeedbackMonitor(self.rig, self.dt)
+        self.jitter = LatencyHistogram()  # how late each cycle's SYNC went out
         self.state_pub = self.create_publisher(JointState, names.STATE, qos.stream(DRIVERS))
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
         self.create_subscription(JointState, names.COMMAND, self.on_command,
@@ -153,28 +155,32 @@ class DriveNode(LifecycleNode):
         """Until the first command, a sample every RESEND_PERIOD (the rig at rest, the
         drives enabled with zero targets); from then on one every control period."""
         while self.cycling.is_set() and not self.first_command.is_set():
-            if not self._cycle_once():
-                return
+            self._cycle_once()
             self.first_command.wait(RESEND_PERIOD)
         start, k = time.monotonic(), 0
         while self.cycling.is_set():
             k += 1
-            time.sleep(max(0.0, start + k * self.dt - time.monotonic()))
-            if not self._cycle_once():
-                return
+            late = time.monotonic() - (start + k * self.dt)
+            if late < 0.0:
+                time.sleep(-late)
+                late = 0.0
+            self.jitter.add(late)
+            self._cycle_once()
 
-    def _cycle_once(self) -> bool:
-        """One SYNC: publish the sample, hold the sling if commands are stale; False
-        after an error of the rig."""
+    def _cycle_once(self) -> None:
+        """One SYNC: publish the sample, hold the sling if commands are stale. After an
+        error of the rig the drives' own quick stop acts: commands are no longer
+        applied, fresh samples still published (what the rig does is recorded)."""
         try:
             sample = self.backend.cycle()
             trouble = self.monitor.check(sample, self.backend.status(),
                                          moving=self.first_command.is_set())
-        except (SlingError, AttributeError) as exc:
-            trouble = str(exc)
-        if trouble:
+        except SlingError as exc:
+            sample, trouble = None, str(exc)
+        if trouble and not self.problem:
             self._fail(trouble)
-            return False
+        if sample is None or sample.missing:
+            return  # nothing fresh: never a stale sample as a new state
         self.latest = sample
         m = Measurement(sample.state, sample.torque, sample.tension, 0.0, 0.0, 0.0, 0.0)
         self.current.append(nanoseconds(sample.time))
@@ -183,6 +189,8 @@ class DriveNode(LifecycleNode):
             self.published += 1
         except RCLError:  # the node is shutting down: the hold goes on without states
             pass
+        if self.problem:
+            return
         if self.first_command.is_set() and \
                 time.monotonic() - self.last_command > self.command_timeout:
             if not self.holding:
@@ -196,7 +204,6 @@ class DriveNode(LifecycleNode):
             ahead.step(self.dt, *self.applied)
             with self.lock:
                 self._command(*self.hold.command(ahead.state))
-        return True
 
     def _command(self, torque: float, winch_rate: float) -> None:
         """To the drives (under self.lock): applied from the next SYNC on."""
@@ -204,11 +211,12 @@ class DriveNode(LifecycleNode):
         self.applied = (torque, winch_rate)
 
     def _fail(self, why: str) -> None:
-        """An error of the rig: each axis's quick stop, and no more states."""
-        self.cycling.clear()
+        """An error of the rig: each axis's quick stop; the supervisor trips on the
+        ERROR, reported at once."""
         self.problem = why
         self.get_logger().error(f"drives stopped: {why}")
         self._quick_stop()
+        self.report()
 
     def _quick_stop(self) -> None:
         if self.backend is None:
@@ -226,7 +234,7 @@ class DriveNode(LifecycleNode):
         deadline = time.monotonic() + STOP_WAIT
         while time.monotonic() < deadline and self.cycling.is_set():
             latest = self.latest
-            if self.holding and latest is not None and \
+            if (self.holding or self.problem) and latest is not None and \
                     abs(latest.state.length_rate) < WINCH_STOPPED:
                 break
             time.sleep(self.dt)
@@ -241,7 +249,7 @@ class DriveNode(LifecycleNode):
 
     # commands
     def on_command(self, msg: JointState) -> None:
-        if not self.cycling.is_set():
+        if not self.cycling.is_set() or self.problem:
             return
         if self.commanders.foreign():
             self.foreign += 1
@@ -311,6 +319,8 @@ class DriveNode(LifecycleNode):
             lat = self.backend.command_latency
             timing = {f"sync_to_command_{q}_ms": f"{1e3 * lat.percentile(n):.4g}"
                       for q, n in (("p50", 50), ("p99", 99), ("max", 100))}
+            timing.update({f"cycle_jitter_{q}_ms": f"{1e3 * self.jitter.percentile(n):.4g}"
+                           for q, n in (("p50", 50), ("p99", 99), ("max", 100))})
             timing.update(cycles=self.backend.cycles, missed_cycles=self.backend.missed)
         array.status.append(convert.status(self.get_name(), level, message, {
             "published_states": self.published, names.WATCHDOG_EVENTS_KEY: self.watchdog_events,

@@ -32,7 +32,7 @@ from sling_ros.core.supervision import MeasuredRun, MissionStart
 from sling_ros.core.vocabulary import (ABORTED, COMPLETE, DRIVERS, LOCKSTEP, MODE_ABORT,
                                        MODE_HOLD, MODE_RUN, OUTCOME_TRIPPED, PROTECTION_TRIP,
                                        PROTECTION_WARN, WAITING)
-from sling_ros.nodes import CONTROLLER, SIM, SUPERVISOR
+from sling_ros.nodes import CONTROLLER, DRIVE, SIM, SUPERVISOR
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.guard import PublisherGuard
 from sling_ros.ros.params import declare_checked, declare_mission
@@ -93,6 +93,8 @@ class SupervisorNode(Node):
                                       None if opts["mode"] == DRIVERS else {SIM.name}),
                        PublisherGuard(self, names.COMMAND, {CONTROLLER.name}))
         self.create_subscription(String, names.PHASE, self.on_phase, qos.LATCHED)
+        self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self.on_diagnostics,
+                                 qos.DIAGNOSTICS)
         for name, handler in ((names.HOLD, self.on_hold), (names.RESUME, self.on_resume),
                               (names.ABORT, self.on_abort), (names.RESET, self.on_reset)):
             self.create_service(Trigger, name, handler)
@@ -196,6 +198,16 @@ class SupervisorNode(Node):
         for guard in self.stream_guards:
             if guard.foreign():
                 self.trip(guard.describe())
+                return
+
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        """The drive node's ERROR (a drive fault, a lost drive, a frozen encoder) trips:
+        the drives have quick-stopped by then."""
+        if self.summary_sent or not self.start.started or self.protection.tripped_at is not None:
+            return
+        for status in msg.status:
+            if status.name == DRIVE.name and status.level == DiagnosticStatus.ERROR:
+                self.trip(f"drives: {status.message}")
                 return
 
     def check_liveness(self, wall: float) -> None:

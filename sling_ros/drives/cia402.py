@@ -274,7 +274,8 @@ class Cia402Backend(Backend):
         self.scale = Scaling(rig)
         self.network = canopen.Network()
         self.axes = {name: Cia402Axis(self.network, name, rig) for name in (HUB, WINCH)}
-        self.heartbeat_task = None
+        self.silent = threading.Event()  # set: the heartbeat stops
+        self.heartbeat: threading.Thread | None = None
         self.origin: dict[str, int] = {}  # raw positions at activation
         self.counts = {}  # unwrapped positions
         self.zero = (0.0, 0.0)  # (hub angle, tether length) at activation
@@ -298,9 +299,9 @@ class Cia402Backend(Backend):
         return {name: axis.configure(self.rig, self.scale) for name, axis in self.axes.items()}
 
     def activate(self, length_at_zero: float, angle_at_zero: float) -> None:
-        master = self.rig.bus["master_node_id"]
-        self.heartbeat_task = self.network.send_periodic(
-            0x700 + master, bytes([0x05]), self.rig.timing["heartbeat_period"])
+        self.silent.clear()
+        self.heartbeat = threading.Thread(target=self._beat, name="master-heartbeat", daemon=True)
+        self.heartbeat.start()
         for axis in self.axes.values():
             axis.node.nmt.state = "OPERATIONAL"
         self.zero = (angle_at_zero, length_at_zero)
@@ -316,6 +317,19 @@ class Cia402Backend(Backend):
                 if time.monotonic() > deadline:
                     raise
             time.sleep(self.period)
+
+    def _beat(self) -> None:
+        """The master's heartbeat, from this process's own thread: a bus's periodic task
+        may run elsewhere (python-can-remote runs it in the bridge), and would go on
+        beating for a driver that is stopped or dead."""
+        cob_id, period = 0x700 + self.rig.bus["master_node_id"], self.rig.timing["heartbeat_period"]
+        while True:
+            try:
+                self.network.send_message(cob_id, bytes([0x05]))  # OPERATIONAL
+            except Exception:  # the bus went away: the drives' consumer acts
+                return
+            if self.silent.wait(period):
+                return
 
     def cycle(self) -> RigSample:
         """Send a SYNC, wait for the TPDOs, convert."""
@@ -382,9 +396,10 @@ class Cia402Backend(Backend):
         return {name: axis.status() for name, axis in self.axes.items()}
 
     def close(self) -> None:
-        if self.heartbeat_task is not None:
-            self.heartbeat_task.stop()
-            self.heartbeat_task = None
+        self.silent.set()
+        if self.heartbeat is not None:
+            self.heartbeat.join(timeout=1.0)
+            self.heartbeat = None
         if self.connected:
             self.connected = False
             self.network.disconnect()

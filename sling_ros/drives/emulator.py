@@ -29,6 +29,7 @@ from ..core.config import Mission
 from ..core.controller import HubRateControl
 from ..core.phases import prepare
 from ..core.plant import Plant
+from ..core.simulate import warm_up
 from .cia402 import (CONTROLWORD, ENABLED, FAULT, MODE_CST, MODE_CSV, MODE_DISPLAY, POSITION,
                      QUICK_STOP_ACTIVE, READY, STATUSWORD, STATUSWORDS, SWITCH_ON_DISABLED,
                      SWITCHED_ON, TARGET, TORQUE, VELOCITY)
@@ -187,6 +188,7 @@ class EmulatedRig:
         self.rig, self.mission = rig, mission
         self.dt = mission.control_period
         setup = prepare(mission)
+        warm_up(setup)  # compiled now, not in the first SYNC (it would stall every thread)
         self.plant = Plant(setup.params, setup.initial.state, setup.initial.input_energy)
         self.rates = HubRateControl(setup)
         self.scale = Scaling(rig)
