@@ -179,8 +179,8 @@ class DriveNode(LifecycleNode):
             sample, trouble = None, str(exc)
         if trouble and not self.problem:
             self._fail(trouble)
-        if sample is None or sample.missing:
-            return  # nothing fresh: never a stale sample as a new state
+        if sample is None or sample.missing or not self.monitor.measurable:
+            return  # never a stale or untrusted sample as a new state (the plant is lost)
         self.latest = sample
         m = Measurement(sample.state, sample.torque, sample.tension, 0.0, 0.0, 0.0, 0.0)
         self.current.append(nanoseconds(sample.time))
@@ -321,7 +321,8 @@ class DriveNode(LifecycleNode):
                       for q, n in (("p50", 50), ("p99", 99), ("max", 100))}
             timing.update({f"cycle_jitter_{q}_ms": f"{1e3 * self.jitter.percentile(n):.4g}"
                            for q, n in (("p50", 50), ("p99", 99), ("max", 100))})
-            timing.update(cycles=self.backend.cycles, missed_cycles=self.backend.missed)
+            timing.update(cycles=self.backend.cycles, missed_cycles=self.backend.missed,
+                          heartbeat_gap_max_ms=f"{1e3 * self.backend.heartbeat_gap:.4g}")
         array.status.append(convert.status(self.get_name(), level, message, {
             "published_states": self.published, names.WATCHDOG_EVENTS_KEY: self.watchdog_events,
             "rejected_commands": self.rejected, "foreign_commands": self.foreign, **timing}))

@@ -229,6 +229,12 @@ def cmd_run(args) -> int:
             print(f"  state -> command  p50 {timing['latency_p50_ms']:.3g} ms, p99 "
                   f"{timing['latency_p99_ms']:.3g} ms, max {timing['latency_max_ms']:.3g} ms; "
                   f"{timing['deadline_misses']} of {timing['states']} states late or unanswered")
+        drives = result.get("drives")
+        if drives and "sync_to_command_p50_ms" in drives:
+            print(f"  SYNC -> command   p50 {drives['sync_to_command_p50_ms']} ms, p99 "
+                  f"{drives['sync_to_command_p99_ms']} ms; cycle jitter p99 "
+                  f"{drives['cycle_jitter_p99_ms']} ms; {drives['missed_cycles']} of "
+                  f"{drives['cycles']} cycles missed feedback")
         for violation in result.get("violations", []):
             print(f"  violation         {violation}")
         hold = result.get("drivers_hold")
@@ -247,8 +253,9 @@ def cmd_emulate(args) -> int:
     from ..drives.rig import load_rig
     from ..drives.serve import serve
     rig = load_rig(args.rig)
-    if not rig.emulated:
-        raise ConfigError(f"{args.rig}: emulated: false (a real bus): nothing to emulate")
+    if rig.bus["interface"] != "remote":
+        raise ConfigError(f"{args.rig}: bus.interface = {rig.bus['interface']!r}: the emulator "
+                          "serves a remote bus (ws://127.0.0.1:<port>/)")
     serve(rig, load(args))
     return 0
 

@@ -275,6 +275,7 @@ class Cia402Backend(Backend):
         self.network = canopen.Network()
         self.axes = {name: Cia402Axis(self.network, name, rig) for name in (HUB, WINCH)}
         self.silent = threading.Event()  # set: the heartbeat stops
+        self.heartbeat_gap = 0.0  # s, the longest between two of our heartbeats
         self.heartbeat: threading.Thread | None = None
         self.origin: dict[str, int] = {}  # raw positions at activation
         self.counts = {}  # unwrapped positions
@@ -323,11 +324,16 @@ class Cia402Backend(Backend):
         may run elsewhere (python-can-remote runs it in the bridge), and would go on
         beating for a driver that is stopped or dead."""
         cob_id, period = 0x700 + self.rig.bus["master_node_id"], self.rig.timing["heartbeat_period"]
+        last = None
         while True:
             try:
                 self.network.send_message(cob_id, bytes([0x05]))  # OPERATIONAL
             except Exception:  # the bus went away: the drives' consumer acts
                 return
+            now = time.monotonic()
+            if last is not None:
+                self.heartbeat_gap = max(self.heartbeat_gap, now - last)
+            last = now
             if self.silent.wait(period):
                 return
 

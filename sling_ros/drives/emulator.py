@@ -58,6 +58,7 @@ class EmulatedDrive:
         self.pending = 0  # the last one received
         self.controlword = 0
         self.last_master_heartbeat: float | None = None  # the consumer starts with the first
+        self.master_gap = 0.0  # s, the longest between two master heartbeats seen
         self.lost = False  # the consumer fired: no more until the next heartbeat
         self.operational = False
         self.commanded = False  # an RPDO has come
@@ -131,7 +132,7 @@ class EmulatedDrive:
             self.node.nmt.stop_heartbeat()
             self.node.data_store.clear()
             self.state, self.fault_code, self.controlword = SWITCH_ON_DISABLED, 0, 0
-            self.last_master_heartbeat, self.lost = None, False
+            self.last_master_heartbeat, self.lost, self.master_gap = None, False, 0.0
             self.node.nmt.send_command(0x81)  # boot-up
             self.node.nmt.send_command(0x80)  # PRE-OPERATIONAL
         elif command == 0x01:
@@ -152,7 +153,10 @@ class EmulatedDrive:
             self.on_controlword(cw)
 
     def _on_master_heartbeat(self, can_id, data, timestamp):
-        self.last_master_heartbeat, self.lost = time.monotonic(), False
+        now = time.monotonic()
+        if self.last_master_heartbeat is not None:
+            self.master_gap = max(self.master_gap, now - self.last_master_heartbeat)
+        self.last_master_heartbeat, self.lost = now, False
 
     def watch_master(self, now: float) -> None:
         """The heartbeat consumer (0x1016:1 = master id << 16 | time in ms)."""
@@ -345,8 +349,9 @@ class EmulatedRig:
         """The plant's own state, with each drive's CiA-402 state (for tests, logs)."""
         with self.lock:
             s = self.plant.state
-            return {"time": self.time, **s._asdict(), "tension": self.plant.measure().tension,
+            return {"wall": time.monotonic(), "time": self.time, **s._asdict(), "tension": self.plant.measure().tension,
                     "torque": self.torque, "syncs": self.syncs, "free_steps": self.free_steps,
+                    "master_heartbeat_gap": max(d.master_gap for d in self.drives.values()),
                     **{f"{n}_state": d.state for n, d in self.drives.items()}}
 
     def close(self) -> None:

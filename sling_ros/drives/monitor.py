@@ -29,6 +29,7 @@ class FeedbackMonitor:
         self.reset()
 
     def reset(self) -> None:
+        self.measurable = True  # False once the feedback cannot be trusted (frozen, non-finite)
         self.previous: RigSample | None = None
         self.still = {name: 0 for name, *_ in self.encoders}
         self.missing = {}
@@ -50,6 +51,7 @@ class FeedbackMonitor:
                 return f"{axis} drive: no feedback for {self.missing[axis]} cycles running"
         bad = [f for f, v in zip(sample.state._fields, sample.state) if not math.isfinite(v)]
         if bad:
+            self.measurable = False
             return f"non-finite feedback: {', '.join(bad)}"
         previous, self.previous = self.previous, sample
         if previous is None or not moving:
@@ -59,6 +61,7 @@ class FeedbackMonitor:
             unchanged = getattr(sample.state, pos) == getattr(previous.state, pos)
             self.still[name] = self.still[name] + 1 if moving and unchanged else 0
             if self.still[name] >= FROZEN_CYCLES:
+                self.measurable = False
                 return (f"{name} encoder frozen: position unchanged for {self.still[name]} "
                         f"cycles at a velocity of {getattr(sample.state, vel):.4g}")
         return ""

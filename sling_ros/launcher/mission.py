@@ -255,6 +255,8 @@ def _follow(ms: Mission, domain: int, procs, opts: RunOptions, progress) -> tupl
         result["violations"] = violations
         if pacing:
             result["pacing"] = pacing  # the realtime simulator's timer, late after boundaries
+        if watcher.drives:
+            result["drives"] = watcher.drives  # the drive node's last report (hil)
         result["outcome"] = outcome(
             ended=result.get("completed", False), tripped=result.get("outcome") == OUTCOME_TRIPPED,
             aborted=result.get("outcome") == OUTCOME_ABORTED, lost=bool(lost) or

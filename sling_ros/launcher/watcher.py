@@ -50,6 +50,7 @@ class GraphWatcher:
         self.phase, self.mode, self.sim_time = WAITING, None, 0.0
         self.recorder: deque[dict[str, str]] = deque(maxlen=REPORTS_KEPT)
         self.simulator: dict[str, str] = {}
+        self.drives: dict[str, str] = {}  # the drive node's last report (hil)
         self.supervisor: dict[str, str] = {}
         self.states: deque[tuple[float, SlingState]] = deque(maxlen=STATES_KEPT)
         node = self.node
@@ -90,6 +91,9 @@ class GraphWatcher:
                 self.recorder.append(values)
             elif status.name.endswith(SIM.name):
                 self.simulator = values
+            elif status.name.endswith(DRIVE.name):  # its own status, not its axes'
+                self.drives = {"level": int.from_bytes(status.level, "little"),
+                               "message": status.message, **values}
 
     def watch_states(self) -> None:
         """Keep the plant's states from now on (latest sample, best effort: watching

@@ -1,0 +1,138 @@
+"""Faults of a rig through `sling run --mode hil`, injected into the emulated drives
+from outside (`sling emulate`, started by the test, faults on its standard input)
+or done to a node (a signal); judged from the emulator's log of its own plant."""
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from pathlib import Path
+
+from types import SimpleNamespace
+
+import pytest
+import yaml
+
+from sling_ros.core.dynamics import SlingState
+from tests.conftest import CONFIG
+from tests.processes import SLING, assert_held, child, end, explicit_domain, sling_command
+from tests.system.test_hil import emulator_states, rig_file
+
+LAB = CONFIG / "lab_tabletop.yaml"
+
+
+class Emulator:
+    """`sling emulate` on the rig's remote bus; its JSON lines kept as they come."""
+
+    def __init__(self, rig: Path, log: Path):
+        self.log = log
+        self.proc = subprocess.Popen([SLING, "emulate", "--config", str(LAB), "--rig", str(rig)],
+                                     stdin=subprocess.PIPE, stdout=open(log, "w"),
+                                     stderr=subprocess.STDOUT, text=True)
+        deadline = time.monotonic() + 30
+        while '"ready"' not in log.read_text():
+            assert self.proc.poll() is None and time.monotonic() < deadline, log.read_text()
+            time.sleep(0.05)
+
+    def inject(self, fault: str) -> float:
+        self.proc.stdin.write(fault + "\n")
+        self.proc.stdin.flush()
+        return time.monotonic()
+
+    def states(self) -> list[dict]:
+        return [json.loads(line)["state"] for line in self.log.read_text().splitlines()
+                if line.startswith('{"state"')]
+
+
+@pytest.fixture
+def real_bus_rig(tmp_path):
+    """The emulated rig as `sling run` sees a real one (emulated: false): the test
+    runs the emulator."""
+    path = rig_file(tmp_path)
+    data = yaml.safe_load(path.read_text())
+    data["emulated"] = False
+    path.write_text(yaml.safe_dump(data))
+    emulator = Emulator(path, tmp_path / "emulator.log")
+    try:
+        yield path, emulator
+    finally:
+        end(emulator.proc)
+
+
+def run_hil(rig: Path, tmp_path: Path, *args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        sling_command("lab_tabletop", "--mode", "hil", "--rig", str(rig), "--domain",
+                      str(explicit_domain()), "--runs-dir", str(tmp_path / "runs"),
+                      "--timeout", "120", *args),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_moving(emulator: Emulator, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not any(s["length_rate"] > 0.05 for s in emulator.states()[-3:]):
+        assert time.monotonic() < deadline, "the winch never reeled out"
+        time.sleep(0.1)
+
+
+@pytest.mark.parametrize("fault, reason", [
+    ("fault hub 0x2310", "drives: hub drive in FAULT, EMCY 0x2310"),  # measured on: tripped
+    ("freeze winch", "drives: winch encoder frozen"),  # no state to trust: the plant lost
+])
+def test_a_drive_fault_trips_and_the_drives_stop_the_sling(real_bus_rig, tmp_path, fault, reason):
+    rig, emulator = real_bus_rig
+    run = run_hil(rig, tmp_path)
+    try:
+        wait_moving(emulator)
+        injected = emulator.inject(fault)
+        out, err = run.communicate(timeout=120)
+    finally:
+        end(run)
+    result = json.loads(out)
+    assert run.returncode in (1, 5) and result["outcome"] in ("tripped", "failed"), err
+    assert any(e["event"].startswith(f"trip: {reason}") for e in result["events"]), result["events"]
+    after = [s for s in emulator.states() if s["wall"] > injected + 0.5]
+    assert after and all(s["length_rate"] == 0.0 for s in after)  # the winch held
+    assert after[-1]["length"] < 1.0  # stopped mid-deployment, not paid out
+    assert after[-1]["winch_state"] in ("QUICK STOP ACTIVE", "SWITCH ON DISABLED")
+
+
+def test_bus_silence_loses_the_plant_and_the_drives_stop_by_themselves(real_bus_rig, tmp_path):
+    rig, emulator = real_bus_rig
+    run = run_hil(rig, tmp_path)
+    try:
+        wait_moving(emulator)
+        injected = emulator.inject("silence")
+        out, err = run.communicate(timeout=120)
+    finally:
+        end(run)
+    result = json.loads(out)
+    assert run.returncode in (1, 5) and result["outcome"] in ("tripped", "failed"), err
+    after = [s for s in emulator.states() if s["wall"] > injected + 1.0]
+    assert after and all(s["length_rate"] == 0.0 for s in after)  # the drives' own quick stop
+    assert after[-1]["free_steps"] > 0  # the physics went on without the bus
+
+
+def test_a_silent_controller_is_held_by_the_drive_node_within_its_timeout(tmp_path):
+    run = subprocess.Popen(
+        sling_command("lab_tabletop", "--mode", "hil", "--rig", str(rig_file(tmp_path)),
+                      "--domain", str(explicit_domain()), "--runs-dir", str(tmp_path / "runs"),
+                      "--timeout", "120", "--command-timeout", "0.05"),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        controller = child(run, "sling_control_node")
+        time.sleep(8.0)  # into the deployment
+        stopped = time.monotonic()
+        subprocess.run(["kill", "-STOP", str(controller)], check=True)
+        out, err = run.communicate(timeout=120)
+    finally:
+        end(run)
+    result = json.loads(out)
+    states = [s for s in emulator_states(Path(result["run_dir"])) if s["wall"] > stopped]
+    held = next(i for i, s in enumerate(states) if s["length_rate"] == 0.0)
+    # the first state logged with the winch stopped: within the timeout (0.05 s), a
+    # cycle, and the log's report period (0.1 s), with 0.15 s for a loaded machine
+    assert states[held]["wall"] - stopped < 0.05 + 0.01 + 0.1 + 0.15, states[:held + 1]
+    held = states[held:]
+    assert held[0]["length"] < 1.0
+    assert_held([SimpleNamespace(state=SlingState(*(s[f] for f in SlingState._fields)))
+                 for s in held[:20]], rate=held[0]["theta_dot"], rel=0.01, least=10)
