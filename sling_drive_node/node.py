@@ -160,11 +160,9 @@ class DriveNode(LifecycleNode):
         start, k = time.monotonic(), 0
         while self.cycling.is_set():
             k += 1
-            late = time.monotonic() - (start + k * self.dt)
-            if late < 0.0:
-                time.sleep(-late)
-                late = 0.0
-            self.jitter.add(late)
+            due = start + k * self.dt
+            time.sleep(max(0.0, due - time.monotonic()))
+            self.jitter.add(max(0.0, time.monotonic() - due))  # how late this SYNC goes out
             self._cycle_once()
 
     def _cycle_once(self) -> None:
@@ -308,6 +306,7 @@ class DriveNode(LifecycleNode):
                 level = DiagnosticStatus.ERROR
             array.status.append(convert.status(f"{self.get_name()}/{axis}", level, st.state, {
                 "nmt": st.nmt, "mode": st.mode, "error_code": f"0x{st.error_code:04X}",
+                "error_register": f"0x{st.error_register:02X}",
                 "emcy": "; ".join(st.emcy) or "none", "heartbeat_age_s": f"{st.heartbeat_age:.3f}"}))
         level = DiagnosticStatus.ERROR if self.problem else (
             DiagnosticStatus.WARN if self.holding and self.cycling.is_set() else DiagnosticStatus.OK)

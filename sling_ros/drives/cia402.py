@@ -88,7 +88,7 @@ class Cia402Axis:
         self.received: set[int] = set()  # TPDOs (1..3) of the current cycle
         self.lock = threading.Lock()
         self.emcy: deque[str] = deque(maxlen=EMCY_KEPT)
-        self.error_code = 0
+        self.error_code = self.error_register = 0  # of the last EMCY (0x1001 in it)
         self.last_heartbeat = -float("inf")
         self.node.emcy.add_callback(self._on_emcy)
         self.node.nmt.add_heartbeat_callback(self._on_heartbeat)
@@ -96,7 +96,7 @@ class Cia402Axis:
     # callbacks (the notifier thread: no SDO here)
     def _on_emcy(self, error: EmcyError) -> None:
         with self.lock:
-            self.error_code = error.code
+            self.error_code, self.error_register = error.code, error.register
             if error.code:
                 self.emcy.append(explain_emcy(error.code))
 
@@ -248,7 +248,7 @@ class Cia402Axis:
         self.sdo_write(CONTROLWORD, None, CW_DISABLE_VOLTAGE)
         self._await(lambda: self.state() == SWITCH_ON_DISABLED, SWITCH_ON_DISABLED)
         with self.lock:
-            self.error_code = 0
+            self.error_code = self.error_register = 0
 
     def command(self, target: int) -> None:
         pdo_map = self.node.rpdo[1]
@@ -262,6 +262,7 @@ class Cia402Axis:
             return AxisStatus(
                 state=state_of(sw) if sw is not None else "unknown",
                 mode=self.values.get(MODE_DISPLAY, 0), error_code=self.error_code,
+                error_register=self.error_register,
                 emcy=list(self.emcy), heartbeat_age=time.monotonic() - self.last_heartbeat,
                 nmt=self.node.nmt.state)
 

@@ -1,0 +1,134 @@
+"""Benchmark: the HIL loop. The lab mission through `sling run --mode hil` on the
+emulated CiA-402 rig at 100 Hz, idle and with one core loaded by a bounded
+busy-loop process: SYNC -> command-on-bus latency (p50/p99/max, the drive node's
+own measure), cycle jitter (how late each SYNC went out), cycles with missing
+feedback, the supervisor's state->command latency and deadline misses, the
+longest gap of the driver's heartbeat, CPU seconds per process, and the outcome.
+
+    .venv/bin/python bench/hil_loop.py [--repeat 1] [--json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SLING = str(Path(sys.executable).parent / "sling")
+CONFIG = ROOT / "config" / "lab_tabletop.yaml"
+RIG = ROOT / "config" / "drives" / "cia402_emulated.yaml"
+BUSY_LOOP = "import time\nend = time.monotonic() + 120\nwhile time.monotonic() < end: pass"
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def descendants(pid: int) -> dict[int, str]:
+    """PID -> short name of every process under `pid`."""
+    children: dict[int, list[int]] = {}
+    names = {}
+    for entry in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+            cmdline = Path(f"/proc/{entry}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        ppid = int(stat.rsplit(")", 1)[1].split()[1])
+        children.setdefault(ppid, []).append(int(entry))
+        words = [w.decode() for w in cmdline if w]
+        names[int(entry)] = next((Path(w).name for w in words if w.startswith(("sling", "/"))
+                                  and "sling" in w and not w.endswith("python")), "?")
+        if "emulate" in words:
+            names[int(entry)] = "sling emulate"
+    out, todo = {}, list(children.get(pid, []))
+    while todo:
+        p = todo.pop()
+        out[p] = names.get(p, "?")
+        todo += children.get(p, [])
+    return out
+
+
+def cpu_seconds(pid: int) -> float | None:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / TICK  # utime + stime
+
+
+def run(loaded: bool) -> dict:
+    load = subprocess.Popen([sys.executable, "-c", BUSY_LOOP]) if loaded else None
+    cpu: dict[str, float] = {}
+    try:
+        with tempfile.TemporaryDirectory(prefix="sling-bench-") as tmp:
+            proc = subprocess.Popen(
+                [SLING, "run", "--config", str(CONFIG), "--mode", "hil", "--rig", str(RIG),
+                 "--json", "--timeout", "100", "--runs-dir", tmp],
+                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+            seen: dict[int, tuple[str, float]] = {}
+            while proc.poll() is None:  # the last CPU reading of each process before it ends
+                for pid, name in descendants(proc.pid).items():
+                    value = cpu_seconds(pid)
+                    if value is not None:  # a name once known is kept (an exiting one has none)
+                        known = seen.get(pid, ("?",))[0]
+                        seen[pid] = (name if known == "?" else known, value)
+                time.sleep(0.2)
+            out = proc.stdout.read()
+            for name, value in seen.values():
+                cpu[name] = cpu.get(name, 0.0) + value
+    finally:
+        if load is not None:
+            load.kill()
+            load.wait()
+    result = json.loads(out)
+    result["exit_code"], result["cpu_s"] = proc.returncode, cpu
+    return result
+
+
+def row(load: str, r: dict) -> dict:
+    d, t = r.get("drives", {}), r.get("timing", {})
+    return {
+        "load": load, "outcome": r.get("outcome"),
+        "sync_cmd_p50_ms": d.get("sync_to_command_p50_ms"),
+        "sync_cmd_p99_ms": d.get("sync_to_command_p99_ms"),
+        "sync_cmd_max_ms": d.get("sync_to_command_max_ms"),
+        "jitter_p99_ms": d.get("cycle_jitter_p99_ms"), "jitter_max_ms": d.get("cycle_jitter_max_ms"),
+        "missed_cycles": f"{d.get('missed_cycles')}/{d.get('cycles')}",
+        "state_cmd_p99_ms": round(t.get("latency_p99_ms", float("nan")), 3),
+        "deadline_misses": t.get("deadline_misses"),
+        "heartbeat_gap_max_ms": d.get("heartbeat_gap_max_ms"),
+        "cpu_s": {k: round(v, 2) for k, v in sorted(r["cpu_s"].items())},
+        "why": next((e["event"] for e in r.get("events", []) if e["event"].startswith("trip")),
+                    r.get("error", "")),
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repeat", type=int, default=1, help="runs per configuration")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    rows = [row(name, run(loaded)) for loaded, name in ((False, "idle"), (True, "1 core busy"))
+            for _ in range(args.repeat)]
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    keys = [k for k in rows[0] if k not in ("cpu_s", "why")]
+    print("| " + " | ".join(keys) + " |")
+    print("|" + "---|" * len(keys))
+    for r in rows:
+        print("| " + " | ".join(str(r[k]) for k in keys) + " |")
+    for r in rows:
+        if r["why"]:
+            print(f"  {r['load']}: {r['why']}")
+    print("\nCPU seconds per process over a run (start-up, the 11.9 s mission, the hold check):")
+    for r in rows:
+        print(f"  {r['load']:<12} " + ", ".join(f"{k} {v}" for k, v in r["cpu_s"].items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
