@@ -48,6 +48,12 @@ from sling_ros.ros.params import declare_checked, declare_mission
 from sling_ros.ros.runner import run_node
 
 SPEC = DRIVE
+SERVICES = {  # Trigger service -> (the backend's action, its answer)
+    "enable": ("enable", "OPERATION ENABLED"),
+    "disable": ("disable", "disabled"),
+    "halt": ("quick_stop", "quick stop"),
+    "recover": ("fault_reset", "fault reset: SWITCH ON DISABLED; enable is separate"),
+}
 RESEND_PERIOD = 0.25  # s between samples before the first command
 STOP_WAIT = 5.0  # s of safe hold for the winch to stop before the axes are disabled
 WINCH_STOPPED = 1e-4  # m/s
@@ -84,9 +90,10 @@ class DriveNode(LifecycleNode):
         self.create_subscription(JointState, names.COMMAND, self.on_command,
                                  qos.loop_input(DRIVERS))
         self.commanders = PublisherGuard(self, names.COMMAND, {CONTROLLER.name})
-        for name, handler in (("enable", self.srv_enable), ("disable", self.srv_disable),
-                              ("halt", self.srv_halt), ("recover", self.srv_recover)):
-            self.create_service(Trigger, f"{self.get_name()}/{name}", handler)
+        for name, (action, done) in SERVICES.items():
+            self.create_service(Trigger, f"{self.get_name()}/{name}",
+                                lambda request, response, a=action, d=done:
+                                self._service(response, a, d))
         self.create_timer(1.0, self.report)
 
     # lifecycle
@@ -256,7 +263,7 @@ class DriveNode(LifecycleNode):
             stamp_ns, torque, rate = convert.command_from_message(msg)
         except convert.MessageError as exc:
             self.rejected += 1
-            self.problem = str(exc)
+            self.get_logger().error(f"rejected: {exc}", throttle_duration_sec=1.0)
             return
         if not (math.isfinite(torque) and math.isfinite(rate)) or stamp_ns not in self.current:
             self.rejected += 1
@@ -269,32 +276,24 @@ class DriveNode(LifecycleNode):
             self.holding = False
             self.hold.release()
 
-    # services
-    def _service(self, response, action, done: str):
+    # services: the operator's
+    def _service(self, response, action: str, done: str):
         if self.backend is None:
             response.success, response.message = False, "not configured"
             return response
         try:
-            action()
-            response.success, response.message = True, done
+            getattr(self.backend, action)()
         except SlingError as exc:
             response.success, response.message = False, str(exc)
+            return response
+        if action == "enable" and self.problem:  # enabled again: the error is over,
+            self.get_logger().warn(f"enabled again after: {self.problem}")
+            self.problem = ""  # the node holds the sling until commands come
+            self.monitor.reset()
+            self.holding, self.last_command = True, -math.inf
+            self.hold.release()
+        response.success, response.message = True, done
         return response
-
-    def srv_enable(self, request, response):
-        return self._service(response, self.backend.enable if self.backend else None,
-                             "OPERATION ENABLED")
-
-    def srv_disable(self, request, response):
-        return self._service(response, self.backend.disable if self.backend else None, "disabled")
-
-    def srv_halt(self, request, response):
-        return self._service(response, self.backend.quick_stop if self.backend else None,
-                             "quick stop")
-
-    def srv_recover(self, request, response):
-        return self._service(response, self.backend.fault_reset if self.backend else None,
-                             "fault reset: SWITCH ON DISABLED; enable is separate")
 
     # diagnostics
     def report(self) -> None:

@@ -1,0 +1,115 @@
+"""sling_drive_node in one process with the emulated rig on python-can's virtual bus:
+its lifecycle, the operator's services after a drive fault, and what it publishes.
+What the rig does is read from the emulator's own plant."""
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+import rclpy
+import yaml
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
+from std_srvs.srv import Trigger
+
+from sling_ros.drives.cia402 import ENABLED, QUICK_STOP_ACTIVE, SWITCH_ON_DISABLED
+from sling_ros.drives.emulator import EmulatedRig
+from sling_ros.drives.rig import load_rig, rig_from_dict
+from sling_ros.launcher.processes import graph_params, ros_domain
+from sling_ros.nodes import DRIVE
+from sling_drive_node.node import DriveNode
+from tests.conftest import CONFIG, mission
+
+LAB = mission("lab_tabletop")
+SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
+
+
+@pytest.fixture
+def rig_path(tmp_path, request):
+    data = load_rig(CONFIG / "drives" / "cia402_emulated.yaml").to_dict()
+    data["bus"].update(interface="virtual", channel=request.node.name)
+    data["eds"] = str((CONFIG / "drives" / data["eds"]).resolve())
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.fixture
+def drive_node(tmp_path, rig_path):
+    with ros_domain(None) as domain:
+        os.environ["ROS_DOMAIN_ID"] = str(domain)
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        params = graph_params(LAB, "hil", options={"rig": str(rig_path)}, specs=(DRIVE,))
+        path = tmp_path / "params.yaml"
+        path.write_text(params.text())
+        rclpy.init(args=["--ros-args", "--params-file", str(path)])
+        emulator = EmulatedRig(rig_from_dict(load_rig(rig_path).to_dict(), str(rig_path)), LAB)
+        node = DriveNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            yield node, emulator, executor
+        finally:
+            node.destroy_node()
+            emulator.close()
+            rclpy.try_shutdown()
+
+
+def state(node) -> str:
+    return node._state_machine.current_state[1]
+
+
+def call(node, executor, service: str):
+    client = node.create_client(Trigger, f"{DRIVE.name}/{service}")
+    assert client.wait_for_service(timeout_sec=5.0)
+    future = client.call_async(Trigger.Request())
+    executor.spin_until_future_complete(future, timeout_sec=10.0)
+    assert future.done(), f"no answer from {service}"
+    return future.result()
+
+
+def wait_for(condition, timeout: float, what: str, executor=None) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        if executor is not None:
+            executor.spin_once(timeout_sec=0.01)
+        else:
+            time.sleep(0.01)
+
+
+def test_a_fault_stops_commands_until_recover_and_an_explicit_enable(drive_node):
+    node, emulator, executor = drive_node
+    assert node.trigger_configure() == SUCCESS and state(node) == "inactive"
+    assert node.trigger_activate() == SUCCESS and state(node) == "active"
+    wait_for(lambda: node.published >= 2, 5.0, "states before the first command", executor)
+    assert {d.state for d in emulator.drives.values()} == {ENABLED}
+
+    emulator.fault("hub", 0x2310)
+    wait_for(lambda: node.problem, 5.0, "the fault seen", executor)
+    assert node.problem.startswith("hub drive in FAULT, EMCY 0x2310")
+    assert emulator.drives["winch"].state == QUICK_STOP_ACTIVE  # the node's quick stop
+    answer = call(node, executor, "recover")
+    assert answer.success and "enable is separate" in answer.message
+    time.sleep(0.3)  # nothing re-enables by itself
+    assert {d.state for d in emulator.drives.values()} == {SWITCH_ON_DISABLED}
+    assert node.problem  # still stopped: the operator has not enabled
+    assert call(node, executor, "enable").success
+    assert {d.state for d in emulator.drives.values()} == {ENABLED} and not node.problem
+    assert call(node, executor, "halt").success
+    wait_for(lambda: emulator.drives["winch"].state == QUICK_STOP_ACTIVE, 2.0, "the halt")
+    assert node.trigger_deactivate() == SUCCESS and state(node) == "inactive"
+    assert emulator.drives["hub"].state != ENABLED and emulator.drives["winch"].state != ENABLED
+
+
+def test_configure_fails_naming_a_drive_that_is_not_there(drive_node):
+    node, emulator, executor = drive_node
+    emulator.close()  # no drives on the bus
+    node.rig = rig_from_dict({**node.rig.to_dict(),
+                              "timing": {**node.rig.timing, "boot_timeout": 0.3}}, node.rig.path)
+    assert node.trigger_configure() == FAILURE and state(node) == "unconfigured"
+    assert "no boot-up or heartbeat within 0.3 s" in node.problem
+    assert node.backend is None  # the bus closed again
+    answer = call(node, executor, "enable")
+    assert not answer.success and answer.message == "not configured"
