@@ -3,7 +3,9 @@ emulated CiA-402 rig at 100 Hz, idle and with one core loaded by a bounded
 busy-loop process: SYNC -> command-on-bus latency (p50/p99/max, the drive node's
 own measure), cycle jitter (how late each SYNC went out), cycles with missing
 feedback, the supervisor's state->command latency and deadline misses, the
-longest gap of the driver's heartbeat, CPU seconds per process, and the outcome.
+longest gap of the driver's heartbeat, CPU seconds per process, the outcome, and
+how close the run comes to the offline one (peak tension, final kinetic energy
+and hub rate at the mission's end).
 
     .venv/bin/python bench/hil_loop.py [--repeat 1] [--json]
 """
@@ -88,10 +90,23 @@ def run(loaded: bool) -> dict:
     return result
 
 
-def row(load: str, r: dict) -> dict:
+def offline_summary() -> dict:
+    sys.path.insert(0, str(ROOT))
+    from sling_ros.core.config import load_mission
+    from sling_ros.core.simulate import simulate
+    return simulate(load_mission(CONFIG)).summary
+
+
+def row(load: str, r: dict, offline: dict) -> dict:
     d, t = r.get("drives", {}), r.get("timing", {})
+
+    def vs_offline(key: str) -> str:
+        return f"{100 * (r[key] / offline[key] - 1):+.1f} %" if r.get(key) else "-"
     return {
         "load": load, "outcome": r.get("outcome"),
+        "peak_tension": vs_offline("peak_tension_N"),
+        "final_energy": vs_offline("final_kinetic_energy_J"),
+        "final_rate": vs_offline("final_hub_rate_rad_s"),
         "sync_cmd_p50_ms": d.get("sync_to_command_p50_ms"),
         "sync_cmd_p99_ms": d.get("sync_to_command_p99_ms"),
         "sync_cmd_max_ms": d.get("sync_to_command_max_ms"),
@@ -111,7 +126,8 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=1, help="runs per configuration")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    rows = [row(name, run(loaded)) for loaded, name in ((False, "idle"), (True, "1 core busy"))
+    offline = offline_summary()
+    rows = [row(name, run(loaded), offline) for loaded, name in ((False, "idle"), (True, "1 core busy"))
             for _ in range(args.repeat)]
     if args.json:
         print(json.dumps(rows, indent=2))

@@ -7,6 +7,7 @@ import json
 import math
 import signal
 import tempfile
+import threading
 import time
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -105,11 +106,23 @@ def new_run_dir(runs: Path, scenario: str) -> Path:
     raise RunError(f"cannot make a run directory under {runs}")
 
 
+_SIGNALLED = threading.Event()  # SIGINT or SIGTERM came: `_interrupted` raises it
+
+
 def _terminate(signum, frame):
     # SIGTERM ends `sling run` like Ctrl-C: the mission aborted, the plant left safe,
-    # the nodes stopped, nothing orphaned; further signals wait for that to finish
+    # the nodes stopped, nothing orphaned; further signals wait for that to finish.
+    # Raised by the watcher between its rclpy calls, never from inside one: a
+    # KeyboardInterrupt inside an executor's wait left it receiving nothing more.
     _ignore_signals()
-    raise KeyboardInterrupt
+    _SIGNALLED.set()
+
+
+def _interrupted() -> None:
+    """Raise KeyboardInterrupt once for a signal that has come."""
+    if _SIGNALLED.is_set():
+        _SIGNALLED.clear()
+        raise KeyboardInterrupt
 
 
 def _ignore_signals() -> None:
@@ -123,6 +136,7 @@ def run_mission(ms: Mission, opts: RunOptions, progress: Callable[[float, str], 
     result). The result has an `outcome` once the mission started, an `error` when
     it did not end as planned. SIGINT and SIGTERM abort the mission; once it is
     over they are ignored until the nodes are stopped and the result written."""
+    _SIGNALLED.clear()
     before = {sig: signal.signal(sig, _terminate) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         return _run(ms, opts, progress)
@@ -210,7 +224,7 @@ def _follow(ms: Mission, domain: int, procs, opts: RunOptions, progress) -> tupl
     plant safe."""
     running = {n for n, _ in procs}
     ours = {spec.name for spec in NODES if spec.executable in running}  # node names
-    watcher = GraphWatcher(domain)
+    watcher = GraphWatcher(domain, interrupt=_interrupted)
     try:
         try:
             error = _start(watcher, procs, ours, opts)
@@ -227,6 +241,7 @@ def _follow(ms: Mission, domain: int, procs, opts: RunOptions, progress) -> tupl
         except KeyboardInterrupt:
             error = "interrupted: the mission was aborted"
         _ignore_signals()  # the mission is over: leaving the plant safe is bounded
+        _SIGNALLED.clear()  # (a signal just as it ended: the plant is being left safe anyway)
         # the simulator's watchdog as reported by now (1 Hz): in drivers mode it fires
         # once more, rightly, when the controller is stopped below
         watchdog = int(watcher.simulator.get(names.WATCHDOG_EVENTS_KEY, 0))

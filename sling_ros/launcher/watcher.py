@@ -40,9 +40,10 @@ class GraphWatcher:
     states, with the wall time each arrived).
     """
 
-    def __init__(self, domain: int, name: str = "sling_run"):
+    def __init__(self, domain: int, name: str = "sling_run", interrupt=lambda: None):
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # read when the context starts
         self.domain = domain
+        self.interrupt = interrupt  # raises KeyboardInterrupt for a signal that has come
         self.context = rclpy.Context()
         rclpy.init(args=[], context=self.context, domain_id=domain)
         self.node = rclpy.create_node(name, context=self.context)
@@ -72,8 +73,10 @@ class GraphWatcher:
         rclpy.try_shutdown(context=self.context)
 
     def spin(self, timeout: float = 0.1) -> None:
-        """Take what has arrived, waiting up to `timeout` s for it."""
+        """Take what has arrived, waiting up to `timeout` s for it (then a signal that
+        has come meanwhile is raised, outside rclpy)."""
         self._executor.spin_once(timeout_sec=timeout)
+        self.interrupt()
 
     def _on_summary(self, msg) -> None:
         self.summary = json.loads(msg.data)
@@ -176,6 +179,7 @@ class GraphWatcher:
         client = self.node.create_client(ChangeState, f"/{name}/change_state")
         try:
             while not client.wait_for_service(timeout_sec=0.2):
+                self.interrupt()
                 if time.monotonic() > deadline:
                     return f"{name}'s lifecycle service did not appear"
             for transition, label in ((Transition.TRANSITION_CONFIGURE, "configure"),
@@ -192,7 +196,9 @@ class GraphWatcher:
         if not client.wait_for_service(timeout_sec=min(timeout, 1.0)):
             return False, "the service is not available"
         future = client.call_async(request or Trigger.Request())
-        self._executor.spin_until_future_complete(future, timeout_sec=timeout)
+        deadline = time.monotonic() + timeout
+        while not future.done() and time.monotonic() < deadline:
+            self.spin(0.05)
         if not future.done():
             return None, f"no answer within {timeout:g} s"  # it may still be carried out
         return future.result().success, getattr(future.result(), "message", "")
