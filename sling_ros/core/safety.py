@@ -56,10 +56,11 @@ class Prediction:
         moving = [s for s in states if not self.winch_stopped(s)]
         if moving:
             return f"the winch still turns: {moving[-1].length_rate:.6g} m/s"
-        first, last = states[0].theta_dot, states[-1].theta_dot
-        drift = max(abs(s.theta_dot - first) for s in states)
-        if drift > HUB_HELD * abs(first):
-            return f"the hub rate is not held: {first:.6g} -> {last:.6g} rad/s"
+        first = states[0].theta_dot
+        worst = max(states, key=lambda s: abs(s.theta_dot - first)).theta_dot
+        if abs(worst - first) > HUB_HELD * abs(first):  # the state that broke the hold named
+            return (f"the hub rate is not held: from {first:.6g} to {worst:.6g} rad/s "
+                    f"(beyond {100 * HUB_HELD:g} %)")
         return None
 
     def tracking_error(self, phase: str, tau: float, s: SlingState) -> float:

@@ -145,4 +145,7 @@ def test_a_hold_is_recognised_from_measured_states_only_when_it_holds():
     assert p.not_held([]) == "no state measured"
     assert p.not_held(held + [STATE._replace(length_rate=0.05)]).startswith("the winch still turns")
     runaway = [STATE._replace(theta_dot=3.0 + 0.1 * k) for k in range(20)]
-    assert p.not_held(runaway) == "the hub rate is not held: 3 -> 4.9 rad/s"
+    assert p.not_held(runaway) == "the hub rate is not held: from 3 to 4.9 rad/s (beyond 1 %)"
+    # a swing that comes back: the state that broke the hold is named, not the last
+    swing = held[:10] + [STATE._replace(theta_dot=3.2)] + held[:10]
+    assert p.not_held(swing) == "the hub rate is not held: from 3 to 3.2 rad/s (beyond 1 %)"
