@@ -33,13 +33,13 @@ from ..core.simulate import warm_up
 from .cia402 import (CONTROLWORD, ENABLED, FAULT, MODE_CST, MODE_CSV, MODE_DISPLAY, POSITION,
                      QUICK_STOP_ACTIVE, READY, STATUSWORD, STATUSWORDS, SWITCH_ON_DISABLED,
                      SWITCHED_ON, TARGET, TORQUE, VELOCITY)
-from .rig import AXES, HUB, WINCH, Rig
+from .rig import AXES, HUB, TETHER_ANGLE, WINCH, Rig
 from .scaling import Scaling, to_int32
 
 EMCY_HEARTBEAT = 0x8130  # CiA-301: life guard or heartbeat error
 EMCY_GENERIC = 0x1000
 FREE_RUN_AFTER = 2.0  # control periods without SYNC after which a drive cycles by itself
-ENCODERS = (HUB, WINCH, "tether_angle")
+ENCODERS = (HUB, WINCH, TETHER_ANGLE)
 
 
 class EmulatedDrive:
@@ -335,7 +335,7 @@ class EmulatedRig:
                       TORQUE: torque, POSITION: to_int32(position), VELOCITY: velocity}
             if angle["drive"] == name:
                 values[angle["position_object"]], values[angle["velocity_object"]] = \
-                    self._encoder("tether_angle")
+                    self._encoder(TETHER_ANGLE)
             if tension["drive"] == name:
                 values[tension["object"]] = self.scale.tension_counts(self._tension())
             for pdo_map in drive.node.tpdo.values():

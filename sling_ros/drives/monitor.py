@@ -8,7 +8,7 @@ import math
 
 from .cia402 import ENABLED
 from .drive import AxisStatus, RigSample
-from .rig import Rig
+from .rig import HUB, TETHER_ANGLE, WINCH, Rig
 from .scaling import Scaling
 
 MISSING_CYCLES = 3  # cycles running without a drive's feedback before it counts as lost
@@ -23,9 +23,9 @@ class FeedbackMonitor:
         self.rig, self.dt = rig, control_period
         s = Scaling(rig)
         # (name, position field, velocity field, SI per count)
-        self.encoders = (("hub", "theta", "theta_dot", s.rad_per_hub_count),
-                         ("winch", "length", "length_rate", s.m_per_winch_count),
-                         ("tether_angle", "phi", "phi_dot", s.rad_per_angle_count))
+        self.encoders = ((HUB, "theta", "theta_dot", s.rad_per_hub_count),
+                         (WINCH, "length", "length_rate", s.m_per_winch_count),
+                         (TETHER_ANGLE, "phi", "phi_dot", s.rad_per_angle_count))
         self.reset()
 
     def reset(self) -> None:

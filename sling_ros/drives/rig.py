@@ -22,6 +22,7 @@ CIA402, ODRIVE = "cia402", "odrive"
 BACKENDS = (CIA402,)  # ODrive CANSimple: not built yet (issue 10, item 3)
 HUB, WINCH = "hub", "winch"  # the two axes, as rig sections and /diagnostics names
 AXES = (HUB, WINCH)
+TETHER_ANGLE = "tether_angle"  # the rig section of the tether-angle encoder
 QUICK_STOP_RAMP, QUICK_STOP_HOLD = "ramp", "hold"  # hub ramps its rate down; winch holds
 QUICK_STOPS = (QUICK_STOP_RAMP, QUICK_STOP_HOLD)
 LOCAL_INTERFACES = ("virtual", "remote", "socketcan")  # udp_multicast leaves the machine
@@ -111,7 +112,7 @@ EMULATION = (
 )
 
 SECTIONS: dict[str, tuple[Param, ...]] = {
-    "bus": BUS, "timing": TIMING, HUB: AXIS, WINCH: AXIS, "tether_angle": ANGLE,
+    "bus": BUS, "timing": TIMING, HUB: AXIS, WINCH: AXIS, TETHER_ANGLE: ANGLE,
     "tension": TENSION, "emulation": EMULATION}
 TOP = (
     Param("backend", "", "drive protocol", kind=str, choices=BACKENDS),
