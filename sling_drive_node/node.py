@@ -80,6 +80,7 @@ class DriveNode(LifecycleNode):
         self.hold = SafeHold(self.setup)
         self.holding = True  # no command yet: the drive node holds the sling itself
         self.last_command = -math.inf
+        self.mission_start = -math.inf  # the time of the sample the first command answers
         self.current = deque(maxlen=math.ceil(self.command_timeout / self.dt) + 1)
         self.latest = None  # the last RigSample
         self.applied = (0.0, 0.0)  # the command the drives apply until the next SYNC
@@ -119,7 +120,7 @@ class DriveNode(LifecycleNode):
             self.backend.activate(ic.length, ic.theta)
         except SlingError as exc:
             return self._refuse("activate", exc)
-        self.holding, self.last_command = True, -math.inf
+        self.holding, self.last_command, self.mission_start = True, -math.inf, -math.inf
         self.hold.release()
         self.monitor.reset()
         self.first_command.clear()
@@ -173,11 +174,13 @@ class DriveNode(LifecycleNode):
         timeout (an ODrive's watchdog is fed by each cycle's setpoints), the rig at
         rest with zero targets; from then on one every control period: on the node's
         clock (CiA-402: its SYNC), or on the drives' when they pace the cycle (each
-        cycle takes their next feedback as it comes)."""
+        cycle takes their next feedback as it comes). The node's clock continues the
+        period grid of the sample the first command answers, where the mission's
+        clock starts (a SYNC at once if that grid's next is already past)."""
         while self.cycling.is_set() and not self.first_command.is_set():
             self._cycle_once()
             self.first_command.wait(min(RESEND_PERIOD, self.rig.timing["heartbeat_timeout"] / 3))
-        start, k, last = time.monotonic(), 0, None
+        start, k, last = max(self.mission_start, time.monotonic() - self.dt), 0, None
         while self.cycling.is_set():
             if self.backend.paced_by_drives:  # how far this cycle's period is off
                 now = time.monotonic()
@@ -296,7 +299,9 @@ class DriveNode(LifecycleNode):
         with self.lock:
             self._command(torque, rate)
         self.last_command = time.monotonic()
-        self.first_command.set()
+        if not self.first_command.is_set():
+            self.mission_start = stamp_ns * 1e-9  # the sample's time (monotonic s)
+            self.first_command.set()
         if self.holding:
             self.holding = False
             self.hold.release()

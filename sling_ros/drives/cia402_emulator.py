@@ -9,8 +9,10 @@ one control period with the commands the drives applied since the last, and the
 drives sample it (an idealisation: a late SYNC does not leave the rig longer on
 the command in force, as on a real rig it would; msg_docs/drives.md); without
 SYNC (bus silence, a dead master) the drives keep their own cycle, so the
-physics never stops. The stand releases the rig at the SYNC that latches the
-first RPDO: the first step applies the first command. Imperfections beyond the
+physics never stops. The stand lets the rig go once the first RPDO has come:
+the step at the next SYNC covers the period since the SYNC whose sample that
+command answers, under the targets in force (zero), and the command acts from
+that SYNC on, a period late as every later one. Imperfections beyond the
 plant's sensors: the protocol's torque quantum (per mille of rated torque), a
 transport delay of the TPDOs.
 """
@@ -237,12 +239,12 @@ class EmulatedCia402Rig(EmulatedPlant):
             if self.silent:
                 return
             self.syncs += 1
+            self._release_stand()
             if self.moving:
                 self.step()
             frames = self._tpdos()
             for drive in self.drives.values():
                 drive.latch()
-            self._release_stand()
         delay = self.rig.emulation["transport_delay"]
         if delay > 0:
             threading.Timer(delay, self._send, (frames,)).start()
@@ -268,11 +270,10 @@ class EmulatedCia402Rig(EmulatedPlant):
                     self.free_steps += 1
 
     def _release_stand(self) -> None:
-        """The stand lets go once a command is latched, so that the first step applies
-        it (never the zero targets before it, nor a free-running step before SYNC), or
-        once a drive acts by itself: a quick stop before any command ramps the hub."""
-        self.moving = self.moving or any(d.commanded or d.state == QUICK_STOP_ACTIVE
-                                         for d in self.drives.values())
+        """The stand lets go once a command has come, or once a drive acts by itself (a
+        quick stop before any command ramps the hub)."""
+        if any(d.commanded or d.state == QUICK_STOP_ACTIVE for d in self.drives.values()):
+            self.release()
 
     def _tpdos(self) -> list:
         frames = []

@@ -6,7 +6,12 @@ with the rig file's imperfections (encoder counts, the load cell's noise, bias
 and sample rate); faults injected as they happen to a rig (`fault`, `silence`,
 `freeze`). The rig powers on in the mission's initial state and is held there,
 as by a test stand, until the drives are first commanded: a mission's initial
-state need not be a state of rest. Each backend's module adds its protocol
+state need not be a state of rest. The mission's clock starts at the sample the
+first command answers, so the rig's time starts there too (`release`): it moves
+from that sample on under the targets in force until the command acts. Held a
+period longer, the rig would run a period behind the stamps it is measured by,
+and the tabletop's length schedule ahead of it: offline, its tether angle then
+passes pi/2 by 0.07 rad per period held. Each backend's module adds its protocol
 (cia402_emulator: CiA-402 drives on SYNC; odrive_emulator: ODrive axes on their
 own clock).
 """
@@ -74,6 +79,13 @@ class EmulatedPlant:
         raise NotImplementedError
 
     # the physics
+    def release(self) -> None:
+        """The stand lets go, as of the rig's last sample (the one the first command
+        answers, when the driver answered its latest): from then on the plant steps."""
+        if not self.moving:
+            self.moving = True
+            self.last_step = time.monotonic()  # the free-running cycle counts from here
+
     def step(self) -> None:
         """One control period of the plant with what the drives apply."""
         torque, winch_rate = self.applied()

@@ -15,6 +15,7 @@ configured the brake's GPIO; without a brake it coasts, and the rigid-tether pla
 carries a coasting reel only as one keeping its last rate (payout under tension is
 worse). An idle hub coasts. The stand releases the rig at the first setpoint asking
 for motion (non-zero): the driver sends zero setpoints before the mission starts.
+The next step applies it: an axis applies a setpoint as it comes.
 """
 from __future__ import annotations
 
@@ -172,10 +173,12 @@ class EmulatedOdriveRig(EmulatedPlant):
                     struct.unpack("<II", data)
             elif command == SET_INPUT_TORQUE and len(data) >= 4:
                 axis.input_torque, axis.last_fed = struct.unpack_from("<f", data)[0], now
-                self.moving = self.moving or axis.input_torque != 0.0
+                if axis.input_torque != 0.0:
+                    self.release()
             elif command == SET_INPUT_VEL and len(data) == 8:
                 axis.input_vel, axis.last_fed = struct.unpack_from("<f", data)[0], now
-                self.moving = self.moving or axis.input_vel != 0.0
+                if axis.input_vel != 0.0:
+                    self.release()
             elif command == CLEAR_ERRORS:
                 axis.error = 0
             elif command == ESTOP:

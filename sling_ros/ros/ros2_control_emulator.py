@@ -16,7 +16,8 @@ ros2_control's standard controllers, named as they are.
 The controller manager's loop runs on the emulator's own clock at the control
 period: read (the broadcaster publishes), update, write (the commands the
 controllers hold), then the plant advances one period. The stand releases the
-rig at the first command. All on an rclpy context of its own, so a test may run
+rig at the first command, as of the loop's last read (the state that command
+answers, when the driver answered its latest). All on an rclpy context of its own, so a test may run
 the driver's side in the same process.
 """
 from __future__ import annotations
@@ -89,8 +90,10 @@ class EmulatedRos2ControlRig(EmulatedPlant):
         with self.lock:
             if self.silent:
                 return
+            if not self.moving:  # the stand lets go as of the last read: the step the
+                self.release()  # loop left out then is taken now, under the zero commands
+                self.step()
             self.commands[axis] = msg.data[0]
-            self.moving = True
 
     def applied(self) -> tuple[float, float]:
         return self.commands[HUB], self.commands[WINCH] * self.rig.winch.drum_radius

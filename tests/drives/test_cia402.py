@@ -59,6 +59,30 @@ def test_commands_move_the_plant_and_feedback_follows_it(bench):
     assert samples[-1].torque == pytest.approx(0.01, abs=0.5e-3)  # one torque quantum
 
 
+def test_the_rig_moves_from_the_sample_the_first_command_answers(bench):
+    """The mission's clock starts at the sample the first command answers, so the
+    stand lets the rig go as of it: the next SYNC's step covers the period since
+    then under the zero targets in force, and the command acts from that SYNC on, a
+    period late as every later one. Held for that period longer, the rig would run a
+    period behind its stamps (the tabletop's tether angle then drifts past pi/2)."""
+    emulator, backend = bench
+    activate(backend)
+    answered = backend.cycle()  # on the stand: the mission's initial state
+    assert emulator.true_state()["time"] == 0.0
+    backend.command(0.0, 0.05)  # the first command, answering `answered`
+    wait_for(lambda: emulator.moving, 1.0, "the stand let go")
+    first = backend.cycle()  # a period since `answered`: moved under the zero targets
+    truth = emulator.true_state()
+    assert truth["time"] == pytest.approx(LAB.control_period, abs=1e-12)
+    assert truth["length_rate"] == 0.0 and first.state.theta != answered.state.theta
+    backend.command(0.0, 0.05)
+    backend.cycle()  # the first command acts over the second period
+    truth = emulator.true_state()
+    assert truth["time"] == pytest.approx(2 * LAB.control_period, abs=1e-12)
+    assert truth["length_rate"] == pytest.approx(0.05, rel=1e-4)  # in drive units
+    assert truth["free_steps"] == 0
+
+
 def test_a_wrong_identity_is_refused_before_anything_moves(request):
     rig = rig_on(RIG, request.node.name, hub__vendor_id=0x1234)
     with on_bench(EmulatedCia402Rig, Cia402Backend, rig) as (emulator, backend):
