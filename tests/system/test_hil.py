@@ -63,10 +63,11 @@ def hil(tmp_path: Path, backend: str, *args: str) -> list[str]:
 
 
 OUTCOME_CODES = {"complete": 0, "degraded": 4, "tripped": 1, "failed": 5}
-# Measured (msg_docs/drives.md): on the drives that apply a command a period late
-# (CiA-402, ros2_control) the tabletop's tether angle drifts up to 0.13 and 0.16 rad
-# early in the deployment and can cross the envelope's 10 %: a trip, as it must be.
-# An ODrive applies a setpoint as it comes and completes.
+# Measured (msg_docs/drives.md): on ros2_control, whose commands come back through
+# four ROS hops, the tabletop's tether angle drifts up to 0.13 rad early in the
+# deployment and can cross the envelope's 10 %: a trip, as it must be. With a core
+# busy, CiA-402 misses deadlines and its tracking can trip; an ODrive applies a
+# setpoint as it comes and completes.
 MUST_COMPLETE = ("odrive",)
 
 
@@ -114,9 +115,9 @@ def test_a_lost_drive_node_leaves_the_drives_stopping_by_themselves(tmp_path, ba
     finally:
         end(run)
     result = json.loads(out)
-    # a lost node fails the mission; one on drives that apply a command a period late
-    # may have tripped on its tether angle before the signal (MUST_COMPLETE above):
-    # then the drives' stop comes on top of the trip's hold
+    # a lost node fails the mission; a rig not sure to complete (MUST_COMPLETE above)
+    # may have tripped before the signal: then the drives' stop comes on top of the
+    # trip's hold
     outcomes = ("failed",) if backend in MUST_COMPLETE else ("failed", "tripped")
     assert result["outcome"] in outcomes, err
     assert run.returncode == OUTCOME_CODES[result["outcome"]], err
