@@ -41,7 +41,7 @@ from sling_ros.core.vocabulary import DRIVERS
 from sling_ros.drives import backend_for
 from sling_ros.drives.monitor import FeedbackMonitor
 from sling_ros.drives.rig import ROS2_CONTROL, load_rig
-from sling_ros.nodes import CONTROLLER, DRIVE
+from sling_ros.nodes import CONTROLLER, DRIVE, command_timeout
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.guard import PublisherGuard
 from sling_ros.ros.params import declare_checked, declare_mission
@@ -71,7 +71,7 @@ class DriveNode(LifecycleNode):
         self.setup = prepare(self.mission)
         warm_up(self.setup)
         self.dt = self.mission.control_period
-        self.command_timeout = opts["command_timeout"] or 3.0 * self.dt
+        self.command_timeout = command_timeout(opts["command_timeout"], self.dt)
         self.backend = None
         self.thread: threading.Thread | None = None
         self.cycling = threading.Event()

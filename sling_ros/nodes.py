@@ -47,6 +47,11 @@ COMMAND_TIMEOUT = Param(
     "stale_timeout)", default=None, low=0.0, high_open=True, nullable=True)
 
 
+def command_timeout(value: float | None, wall_period: float) -> float:
+    """COMMAND_TIMEOUT as it acts: `value`, or (null) 3 control periods of wall time."""
+    return value or 3.0 * wall_period
+
+
 # A measured state's resolution (core.phases.Resolution): `sling run --mode hil` sets both
 # from the rig file (one count of the winch encoder, one of the hub's velocity).
 LENGTH_RESOLUTION = Param("length_resolution", "m", "resolution of the measured tether "

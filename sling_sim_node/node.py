@@ -35,7 +35,7 @@ from sling_ros.core.safety import LatencyHistogram
 from sling_ros.core.simulate import warm_up
 from sling_ros.core.timebase import nanoseconds, sample_time
 from sling_ros.core.vocabulary import REALTIME
-from sling_ros.nodes import CONTROLLER, SIM
+from sling_ros.nodes import CONTROLLER, SIM, command_timeout
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.guard import PublisherGuard
 from sling_ros.ros.params import declare_checked, declare_mission
@@ -62,7 +62,7 @@ class SimNode(Node):
         # the default: 3 control periods of the plant's time; a command's age in plant
         # time is what its effect depends on (30 ms of wall time at 5x admitted commands
         # 15 periods old, and a loaded machine's realtime run went unstable)
-        self.command_timeout = opts["command_timeout"] or 3.0 * self.dt / self.rtf
+        self.command_timeout = command_timeout(opts["command_timeout"], self.dt / self.rtf)
         self.current = deque(maxlen=math.ceil(self.command_timeout * self.rtf / self.dt) + 1)
         self.last_command_wall = 0.0
         self.safe_hold = SafeHold(setup)

@@ -32,7 +32,7 @@ from sling_ros.core.supervision import MeasuredRun, MissionStart
 from sling_ros.core.vocabulary import (ABORTED, COMPLETE, DRIVERS, LOCKSTEP, MODE_ABORT,
                                        MODE_HOLD, MODE_RUN, OUTCOME_TRIPPED, PROTECTION_TRIP,
                                        PROTECTION_WARN, WAITING)
-from sling_ros.nodes import CONTROLLER, DRIVE, SIM, SUPERVISOR
+from sling_ros.nodes import CONTROLLER, DRIVE, SIM, SUPERVISOR, command_timeout
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.guard import PublisherGuard
 from sling_ros.ros.params import declare_checked, declare_mission
@@ -58,8 +58,8 @@ class SupervisorNode(Node):
         wall_period = self.mission.control_period / opts["real_time_factor"]
         lockstep = opts["mode"] == LOCKSTEP  # the plant waits: no deadline, only a stall
         deadline = opts["command_deadline"] or (math.inf if lockstep else wall_period)
-        timeout = opts["command_timeout"] or (opts["stale_timeout"] if lockstep
-                                              else 3.0 * wall_period)
+        timeout = (opts["command_timeout"] or opts["stale_timeout"] if lockstep
+                   else command_timeout(opts["command_timeout"], wall_period))
         self.timing = CommandTiming(deadline, timeout)
         self.measured = MeasuredRun(self.setup, keep_all=False)  # constant memory
         self.controller_phase = WAITING

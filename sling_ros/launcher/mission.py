@@ -27,7 +27,8 @@ from ..core.vocabulary import (DRIVER_MODES, DRIVERS, HIL, LOCKSTEP, OUTCOME_ABO
                                OUTCOME_TRIPPED, RUN_MODES)
 from ..drives.rig import load_rig
 from ..drives.scaling import Scaling
-from ..nodes import CONTROLLER, DRIVE, NODES, RECORDER, SIM, SUPERVISOR
+from ..nodes import (COMMAND_TIMEOUT, CONTROLLER, DRIVE, NODES, RECORDER, SIM, SUPERVISOR,
+                     command_timeout)
 from .processes import (DOMAIN_IDS,  RunError, dead, graph, graph_params, ros_domain,
                         EMULATOR, start_emulator, start_nodes, stop_nodes)
 from ..ros import names
@@ -260,7 +261,7 @@ def _follow(ms: Mission, domain: int, procs, opts: RunOptions, progress) -> tupl
         if lost:
             error = f"node(s) ended during the mission: {dead(procs)}"
         if opts.mode in DRIVER_MODES:
-            result["drivers_hold"] = hold = _leave_drivers_holding(ms, watcher, procs)
+            result["drivers_hold"] = hold = _leave_drivers_holding(ms, watcher, procs, opts)
             if hold["why_not"]:
                 lost.append("the motor drivers' hold")
                 error = (error + "; " if error else "") + (
@@ -342,17 +343,22 @@ def _wait(watcher: GraphWatcher, condition, timeout: float) -> bool:
     return True
 
 
-def _leave_drivers_holding(ms: Mission, watcher: GraphWatcher, procs) -> dict:
+def _leave_drivers_holding(ms: Mission, watcher: GraphWatcher, procs, opts: RunOptions
+                           ) -> dict:
     """Drivers mode: once the measured winch has stopped (the controller holds the
     final state, or the safe hold after a trip or an abort), stop the controller and
     watch the drivers hold the sling by themselves (their command watchdog, the
-    contract's). Returns what was seen; `why_not` says why it is not a hold."""
+    contract's): from when their hold has begun, at most a command timeout (and the
+    cycle that finds it) after the controller's last command, the drives applying
+    that command until then. Returns what was seen; `why_not` says why it is not a
+    hold."""
     prediction = Prediction(prepare(ms))
     _wait(watcher, lambda: watcher.states and prediction.winch_stopped(watcher.states[-1][1]),
           HOLD_WAIT)
     stop_nodes([(n, p) for n, p in procs if n == CONTROLLER.executable])
-    since = time.monotonic()
-    _wait(watcher, lambda: time.monotonic() > since + HOLD_WATCH, HOLD_WATCH + 1.0)
+    since = time.monotonic() + ms.control_period + command_timeout(
+        (opts.node_options or {}).get(COMMAND_TIMEOUT.name), ms.control_period)
+    _wait(watcher, lambda: time.monotonic() > since + HOLD_WATCH, HOLD_WATCH + 2.0)
     states = watcher.states_since(since)
     why = prediction.not_held(states)
     last = states[-1] if states else None
