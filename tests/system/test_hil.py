@@ -56,6 +56,20 @@ def emulator_states(run_dir: Path) -> list[dict]:
     return [json.loads(line)["state"] for line in lines if line.startswith('{"state"')]
 
 
+def wait_for_deployment(runs: Path, run: subprocess.Popen, timeout: float = 60.0) -> None:
+    """Until the emulated winch has paid out 0.1 m (start-up takes longer on a loaded
+    machine than any fixed pause)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and run.poll() is None:
+        for log in runs.glob("*/sling_emulator.log"):
+            lines = log.read_text().splitlines()[:-1]  # complete lines only
+            states = [json.loads(line)["state"] for line in lines if line.startswith('{"state"')]
+            if any(s["length"] > 0.1 for s in states):
+                return
+        time.sleep(0.1)
+    pytest.fail(f"the winch did not pay out 0.1 m within {timeout:g} s")
+
+
 def hil(tmp_path: Path, backend: str, *args: str) -> list[str]:
     return sling_command("lab_tabletop", "--mode", "hil", "--rig", str(rig_file(tmp_path, backend)),
                          "--domain", str(explicit_domain()), "--runs-dir", str(tmp_path / "runs"),
@@ -109,7 +123,7 @@ def test_a_lost_drive_node_leaves_the_drives_stopping_by_themselves(tmp_path, ba
                            text=True)
     try:
         drive = child(run, "sling_drive_node")
-        time.sleep(8.0)  # into the deployment, the winch reeling out
+        wait_for_deployment(tmp_path / "runs", run)  # the winch reeling out
         subprocess.run(["kill", f"-{sig}", str(drive)], check=True)
         out, err = run.communicate(timeout=120)
     finally:
