@@ -76,7 +76,7 @@ class DriveNode(LifecycleNode):
         self.thread: threading.Thread | None = None
         self.cycling = threading.Event()
         self.first_command = threading.Event()
-        self.lock = threading.Lock()  # the backend's command path: executor and cycle thread
+        self.lock = threading.Lock()  # commands and the hold: executor and cycle thread
         self.hold = SafeHold(self.setup)
         self.holding = True  # no command yet: the drive node holds the sling itself
         self.last_command = -math.inf
@@ -218,10 +218,13 @@ class DriveNode(LifecycleNode):
             pass
         if self.problem:
             return
-        if self.first_command.is_set() and \
-                time.monotonic() - self.last_command > self.command_timeout:
+        with self.lock:  # against on_command: a hold begins or ends whole
+            if not (self.first_command.is_set()
+                    and time.monotonic() - self.last_command > self.command_timeout):
+                return
             if not self.holding:
                 self.holding = True
+                self.hold.release()  # this hold holds the rate it begins at
                 self.watchdog_events += 1
                 self.get_logger().error(f"no valid command for {self.command_timeout:g} s: "
                                         "holding the sling safely")
@@ -230,12 +233,11 @@ class DriveNode(LifecycleNode):
             # copes when a loaded bus makes it a cycle more or less)
             state = state_after(self.setup.params, sample.state, self.dt, *self.applied,
                                 periods=self.backend.command_delay_cycles)
-            with self.lock:
-                self._command(*self.hold.command(state))
+            self._command(*self.hold.command(state))
             held, rate = self.hold.rate, sample.state.theta_dot
-            if abs(rate - held) > HOLD_LOST * abs(held):  # a hub grabbed, a hold out of reach
-                self._fail(f"the safe hold does not hold: hub at {rate:.4g} rad/s, held at "
-                           f"{held:.4g} rad/s (beyond {HOLD_LOST:.0%})")
+        if abs(rate - held) > HOLD_LOST * abs(held):  # a hub grabbed, a hold out of reach
+            self._fail(f"the safe hold does not hold: hub at {rate:.4g} rad/s, held at "
+                       f"{held:.4g} rad/s (beyond {HOLD_LOST:.0%})")
 
     def _command(self, torque: float, winch_rate: float) -> None:
         """To the drives (under self.lock), as they apply it (backend.command_delay_cycles)."""
@@ -296,15 +298,15 @@ class DriveNode(LifecycleNode):
         if not (math.isfinite(torque) and math.isfinite(rate)) or stamp_ns not in self.current:
             self.rejected += 1
             return
-        with self.lock:
+        with self.lock:  # against the cycle thread's hold
             self._command(torque, rate)
-        self.last_command = time.monotonic()
-        if not self.first_command.is_set():
-            self.mission_start = stamp_ns * 1e-9  # the sample's time (monotonic s)
-            self.first_command.set()
-        if self.holding:
-            self.holding = False
-            self.hold.release()
+            self.last_command = time.monotonic()
+            if not self.first_command.is_set():
+                self.mission_start = stamp_ns * 1e-9  # the sample's time (monotonic s)
+                self.first_command.set()
+            if self.holding:
+                self.holding = False
+                self.hold.release()
 
     # services: the operator's
     def _service(self, response, action: str, done: str):
@@ -320,8 +322,9 @@ class DriveNode(LifecycleNode):
             self.get_logger().warn(f"enabled again after: {self.problem}")
             self.problem = ""  # the node holds the sling until commands come
             self.monitor.reset()
-            self.holding, self.last_command = True, -math.inf
-            self.hold.release()
+            with self.lock:
+                self.holding, self.last_command = True, -math.inf
+                self.hold.release()
         response.success, response.message = True, done
         return response
 

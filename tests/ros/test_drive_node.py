@@ -4,6 +4,7 @@ What the rig does is read from the emulator's own plant."""
 from __future__ import annotations
 
 import os
+import threading
 import time
 
 import pytest
@@ -21,6 +22,7 @@ from sling_ros.drives.rig import load_rig, rig_from_dict
 from sling_ros.launcher.processes import graph_params, ros_domain
 from sling_ros.nodes import DRIVE
 from sling_ros.ros import convert
+import sling_drive_node.node as drive_module
 from sling_drive_node.node import DriveNode
 from tests.conftest import CONFIG, mission
 
@@ -138,3 +140,34 @@ def test_a_hub_grabbed_during_the_safe_hold_stops_the_drives(drive_node):
     assert node.problem.startswith("the safe hold does not hold: hub at"), node.problem
     wait_for(lambda: emulator.drives["winch"].state == QUICK_STOP_ACTIVE, 2.0,
              "the drives' quick stop")
+
+
+def test_a_command_that_comes_as_a_hold_begins_leaves_no_stale_hold(drive_node, monkeypatch):
+    """A valid command ends the hold, and the next hold holds the rate it begins at,
+    even when the command comes from the executor just as the cycle thread begins
+    the hold. Unserialised, that once left the first hold's 3 rad/s as the target
+    of a hold begun at 6 rad/s, and the drives quick-stopped on it."""
+    node, emulator, executor = drive_node
+    assert node.trigger_configure() == SUCCESS and node.trigger_activate() == SUCCESS
+    wait_for(lambda: node.published >= 2, 5.0, "states before the first command", executor)
+
+    def answer() -> None:
+        stamp = node.current[-1]
+        node.on_command(convert.command_message(Time(sec=stamp // 10**9, nanosec=stamp % 10**9),
+                                                0.0, 0.0))
+
+    racing = []
+    predict = drive_module.state_after
+
+    def command_comes_now(*args, **kwargs):  # the hold has begun; a command arrives
+        if not racing:
+            racing.append(threading.Thread(target=answer))
+            racing[0].start()
+            racing[0].join(0.2)  # done at once, unless a lock holds it off
+        return predict(*args, **kwargs)
+
+    monkeypatch.setattr(drive_module, "state_after", command_comes_now)
+    answer()  # the first command; none after it: the hold begins
+    wait_for(lambda: racing and not racing[0].is_alive(), 2.0, "the racing command handled")
+    with node.lock:
+        assert node.holding or node.hold.rate is None, "a hold's rate left behind, not holding"
