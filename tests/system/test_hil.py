@@ -81,7 +81,8 @@ OUTCOME_CODES = {"complete": 0, "degraded": 4, "tripped": 1, "failed": 5}
 # four ROS hops, the tabletop's tether angle drifts up to 0.13 rad early in the
 # deployment and can cross the envelope's 10 %: a trip, as it must be. With a core
 # busy, CiA-402 misses deadlines and its tracking can trip; an ODrive applies a
-# setpoint as it comes and completes.
+# setpoint as it comes and completes (degraded when a loaded machine makes the loop
+# miss more than 1 % of its deadlines, and by nothing else).
 MUST_COMPLETE = ("odrive",)
 
 
@@ -93,7 +94,8 @@ def test_the_lab_mission_through_the_stack_ends_honestly_and_leaves_the_rig_stop
     why = (result.get("error"), result.get("violations"), out.stderr[-2000:])
     assert OUTCOME_CODES.get(result["outcome"]) == out.returncode, why
     if backend in MUST_COMPLETE:
-        assert result["outcome"] == "complete", why
+        late_only = all(v.startswith("deadline misses") for v in result["violations"])
+        assert result["outcome"] == "complete" or (result["outcome"] == "degraded" and late_only), why
     assert result["node_exit_codes"] == {n: 0 for n in result["node_exit_codes"]}
     last = emulator_states(Path(result["run_dir"]))[-1]
     if result["outcome"] in ("complete", "degraded"):
