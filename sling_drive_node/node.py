@@ -7,14 +7,16 @@ and identify the drives, set their modes, scaling and watchdogs. activate: both
 axes enabled; a cycle thread then samples the drives every control period (a
 SYNC, or their next feedback), publishes /sling/joint_states stamped with the
 sample's time, and sends each command as it arrives. Until the first valid
-command, and whenever none has come for `command_timeout`, it holds the sling
-itself (core SafeHold: winch stopped, hub rate held). deactivate (and SIGINT,
+command the drives hold zero targets; whenever none has come for
+`command_timeout` after it, the node holds the sling itself (core SafeHold:
+winch stopped, hub rate held). deactivate (and SIGINT,
 SIGTERM): the safe hold until the winch has stopped, then both axes disabled. A
 drive fault, a lost drive, missing feedback, a frozen encoder or a safe hold
 that does not hold (the hub off the held rate by HOLD_LOST) is an error: each
 axis's quick stop, no more states (the supervisor sees the plant lost), ERROR on
-/diagnostics, and the node goes to UNCONFIGURED. Trigger services enable, disable, halt (quick stop) and recover
-(fault reset into a disabled state; enabling again is a separate `enable`).
+/diagnostics, and the node goes to UNCONFIGURED. Trigger services enable,
+disable, halt (quick stop) and recover (fault reset into a disabled state;
+enabling again is a separate `enable`).
 """
 from __future__ import annotations
 
@@ -87,6 +89,7 @@ class DriveNode(LifecycleNode):
         self.identity: dict = {}
         self.problem = ""  # the error that stopped the drives
         self.watchdog_events = self.rejected = self.foreign = self.published = 0
+        self.skipped_syncs = 0  # grid points a stall of the cycle thread passed
         self.monitor = FeedbackMonitor(self.rig, self.dt)
         self.jitter = LatencyHistogram()  # how late each cycle's SYNC went out
         self.state_pub = self.create_publisher(JointState, names.STATE, qos.stream(DRIVERS))
@@ -122,6 +125,7 @@ class DriveNode(LifecycleNode):
             return self._refuse("activate", exc)
         self.holding, self.last_command, self.mission_start = True, -math.inf, -math.inf
         self.hold.release()
+        self.current.clear()  # a command answering an earlier activation's state is stale
         self.monitor.reset()
         self.first_command.clear()
         self.cycling.set()
@@ -176,7 +180,8 @@ class DriveNode(LifecycleNode):
         clock (CiA-402: its SYNC), or on the drives' when they pace the cycle (each
         cycle takes their next feedback as it comes). The node's clock continues the
         period grid of the sample the first command answers, where the mission's
-        clock starts (a SYNC at once if that grid's next is already past)."""
+        clock starts (a SYNC at once if that grid's next is already past); the
+        grid points a stall has passed are skipped, not sent in a burst."""
         while self.cycling.is_set() and not self.first_command.is_set():
             self._cycle_once()
             self.first_command.wait(min(RESEND_PERIOD, self.rig.timing["heartbeat_timeout"] / 3))
@@ -189,6 +194,10 @@ class DriveNode(LifecycleNode):
                 last = now
             else:
                 k += 1
+                late = time.monotonic() - (start + k * self.dt)
+                if late > self.dt:
+                    self.skipped_syncs += int(late / self.dt)
+                    k += int(late / self.dt)
                 due = start + k * self.dt
                 time.sleep(max(0.0, due - time.monotonic()))
                 self.jitter.add(max(0.0, time.monotonic() - due))  # how late this SYNC goes out
@@ -256,7 +265,8 @@ class DriveNode(LifecycleNode):
         if self.backend is None:
             return
         try:
-            self.backend.quick_stop()
+            with self.lock:  # never interleaved with a command to the drives
+                self.backend.quick_stop()
         except SlingError as exc:
             self.get_logger().error(f"quick stop: {exc}")
 
@@ -295,10 +305,12 @@ class DriveNode(LifecycleNode):
             self.rejected += 1
             self.get_logger().error(f"rejected: {exc}", throttle_duration_sec=1.0)
             return
-        if not (math.isfinite(torque) and math.isfinite(rate)) or stamp_ns not in self.current:
+        if not (math.isfinite(torque) and math.isfinite(rate)) or not self._answers(stamp_ns):
             self.rejected += 1
             return
-        with self.lock:  # against the cycle thread's hold
+        with self.lock:  # against the cycle thread's hold and a quick stop
+            if self.problem:
+                return
             self._command(torque, rate)
             self.last_command = time.monotonic()
             if not self.first_command.is_set():
@@ -307,6 +319,14 @@ class DriveNode(LifecycleNode):
             if self.holding:
                 self.holding = False
                 self.hold.release()
+
+    def _answers(self, stamp_ns: int) -> bool:
+        """Does a command stamped `stamp_ns` answer a recent state (of the last
+        command_timeout)? The first must answer the latest: the mission's clock starts
+        there, and the node's SYNCs continue its period grid."""
+        if self.first_command.is_set():
+            return stamp_ns in self.current
+        return bool(self.current) and stamp_ns == self.current[-1]
 
     # services: the operator's
     def _service(self, response, action: str, done: str):
@@ -320,9 +340,9 @@ class DriveNode(LifecycleNode):
             return response
         if action == "enable" and self.problem:  # enabled again: the error is over,
             self.get_logger().warn(f"enabled again after: {self.problem}")
-            self.problem = ""  # the node holds the sling until commands come
             self.monitor.reset()
-            with self.lock:
+            with self.lock:  # the node holds the sling until commands come
+                self.problem = ""
                 self.holding, self.last_command = True, -math.inf
                 self.hold.release()
         response.success, response.message = True, done
@@ -353,6 +373,7 @@ class DriveNode(LifecycleNode):
             timing.update({f"cycle_jitter_{q}_ms": f"{1e3 * self.jitter.percentile(n):.4g}"
                            for q, n in (("p50", 50), ("p99", 99), ("max", 100))})
             timing.update(cycles=self.backend.cycles, missed_cycles=self.backend.missed,
+                          skipped_syncs=self.skipped_syncs,
                           heartbeat_gap_max_ms=f"{1e3 * self.backend.heartbeat_gap:.4g}")
         array.status.append(convert.status(self.get_name(), level, message, {
             "published_states": self.published, names.WATCHDOG_EVENTS_KEY: self.watchdog_events,

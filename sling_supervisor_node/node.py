@@ -58,7 +58,7 @@ class SupervisorNode(Node):
         wall_period = self.mission.control_period / opts["real_time_factor"]
         lockstep = opts["mode"] == LOCKSTEP  # the plant waits: no deadline, only a stall
         deadline = opts["command_deadline"] or (math.inf if lockstep else wall_period)
-        timeout = (opts["command_timeout"] or opts["stale_timeout"] if lockstep
+        timeout = ((opts["command_timeout"] or opts["stale_timeout"]) if lockstep
                    else command_timeout(opts["command_timeout"], wall_period))
         self.timing = CommandTiming(deadline, timeout)
         self.measured = MeasuredRun(self.setup, keep_all=False)  # constant memory

@@ -25,7 +25,7 @@ from ..core.safety import Prediction, outcome
 from ..core.vocabulary import (DRIVER_MODES, DRIVERS, HIL, LOCKSTEP, OUTCOME_ABORTED,
                                OUTCOME_COMPLETE, OUTCOME_DEGRADED, OUTCOME_FAILED,
                                OUTCOME_TRIPPED, RUN_MODES)
-from ..drives.rig import load_rig
+from ..drives.rig import COMMAND_DELAY_CYCLES, load_rig
 from ..drives.scaling import Scaling
 from ..nodes import (COMMAND_TIMEOUT, CONTROLLER, DRIVE, NODES, RECORDER, SIM, SUPERVISOR,
                      command_timeout)
@@ -348,17 +348,19 @@ def _leave_drivers_holding(ms: Mission, watcher: GraphWatcher, procs, opts: RunO
     """Drivers mode: once the measured winch has stopped (the controller holds the
     final state, or the safe hold after a trip or an abort), stop the controller and
     watch the drivers hold the sling by themselves (their command watchdog, the
-    contract's): from when their hold has begun, at most a command timeout (and the
-    cycle that finds it) after the controller's last command, the drives applying
-    that command until then. Returns what was seen; `why_not` says why it is not a
-    hold."""
+    contract's): from when their hold acts, at most a command timeout, the cycle that
+    finds it and the drives' own command delay (hil: the rig's backend) after the
+    controller's last command, the drives applying that command until then.
+    Returns what was seen; `why_not` says why it is not a hold."""
     prediction = Prediction(prepare(ms))
     _wait(watcher, lambda: watcher.states and prediction.winch_stopped(watcher.states[-1][1]),
           HOLD_WAIT)
     stop_nodes([(n, p) for n, p in procs if n == CONTROLLER.executable])
-    since = time.monotonic() + ms.control_period + command_timeout(
+    delay = COMMAND_DELAY_CYCLES[load_rig(opts.rig).backend] if opts.rig else 0
+    since = time.monotonic() + (1 + delay) * ms.control_period + command_timeout(
         (opts.node_options or {}).get(COMMAND_TIMEOUT.name), ms.control_period)
-    _wait(watcher, lambda: time.monotonic() > since + HOLD_WATCH, HOLD_WATCH + 2.0)
+    _wait(watcher, lambda: time.monotonic() > since + HOLD_WATCH,
+          since - time.monotonic() + HOLD_WATCH + 1.0)
     states = watcher.states_since(since)
     why = prediction.not_held(states)
     last = states[-1] if states else None

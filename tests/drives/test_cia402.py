@@ -67,10 +67,13 @@ def test_the_rig_moves_from_the_sample_the_first_command_answers(bench):
     period behind its stamps (the tabletop's tether angle then drifts past pi/2)."""
     emulator, backend = bench
     activate(backend)
+    emulator.running = False  # the drives' own cycle off: SYNC alone steps the plant
+    emulator.thread.join(1.0)
     answered = backend.cycle()  # on the stand: the mission's initial state
     assert emulator.true_state()["time"] == 0.0
     backend.command(0.0, 0.05)  # the first command, answering `answered`
-    wait_for(lambda: emulator.moving, 1.0, "the stand let go")
+    wait_for(lambda: all(d.commanded for d in emulator.drives.values()), 1.0, "the RPDOs")
+    assert not emulator.moving  # let go at the next SYNC, before its step
     first = backend.cycle()  # a period since `answered`: moved under the zero targets
     truth = emulator.true_state()
     assert truth["time"] == pytest.approx(LAB.control_period, abs=1e-12)

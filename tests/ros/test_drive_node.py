@@ -156,18 +156,21 @@ def test_a_command_that_comes_as_a_hold_begins_leaves_no_stale_hold(drive_node, 
         node.on_command(convert.command_message(Time(sec=stamp // 10**9, nanosec=stamp % 10**9),
                                                 0.0, 0.0))
 
-    racing = []
+    racing, begun = [], []  # the racing command's thread; (hold, its rate) as holds begin
     predict = drive_module.state_after
 
-    def command_comes_now(*args, **kwargs):  # the hold has begun; a command arrives
-        if not racing:
+    def command_comes_now(*args, **kwargs):  # in the cycle thread, as a hold goes on
+        if not begun or begun[-1][0] != node.watchdog_events:  # this hold has just begun
+            begun.append((node.watchdog_events, node.hold.rate))  # (not yet taken)
+        if not racing:  # a command arrives from the executor
             racing.append(threading.Thread(target=answer))
             racing[0].start()
-            racing[0].join(0.2)  # done at once, unless a lock holds it off
+            racing[0].join(0.05)  # done at once, unless a lock holds it off
         return predict(*args, **kwargs)
 
     monkeypatch.setattr(drive_module, "state_after", command_comes_now)
     answer()  # the first command; none after it: the hold begins
-    wait_for(lambda: racing and not racing[0].is_alive(), 2.0, "the racing command handled")
-    with node.lock:
-        assert node.holding or node.hold.rate is None, "a hold's rate left behind, not holding"
+    wait_for(lambda: racing and not racing[0].is_alive() and len(begun) >= 2, 2.0,
+             "the racing command handled and a second hold begun")
+    assert node.rejected == 0  # the racing command counted: it ended the first hold
+    assert [rate for _, rate in begun[:2]] == [None, None], "a hold began with an old rate"

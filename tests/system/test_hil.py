@@ -94,7 +94,8 @@ def test_the_lab_mission_through_the_stack_ends_honestly_and_leaves_the_rig_stop
     why = (result.get("error"), result.get("violations"), out.stderr[-2000:])
     assert OUTCOME_CODES.get(result["outcome"]) == out.returncode, why
     if backend in MUST_COMPLETE:
-        late_only = all(v.startswith("deadline misses") for v in result["violations"])
+        late_only = result["violations"] and all(v.startswith("deadline misses")
+                                                  for v in result["violations"])
         assert result["outcome"] == "complete" or (result["outcome"] == "degraded" and late_only), why
     assert result["node_exit_codes"] == {n: 0 for n in result["node_exit_codes"]}
     last = emulator_states(Path(result["run_dir"]))[-1]
