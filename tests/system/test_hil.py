@@ -80,9 +80,11 @@ OUTCOME_CODES = {"complete": 0, "degraded": 4, "tripped": 1, "failed": 5}
 # Measured (msg_docs/drives.md): on ros2_control, whose commands come back through
 # four ROS hops, the tabletop's tether angle drifts up to 0.13 rad early in the
 # deployment and can cross the envelope's 10 %: a trip, as it must be. With a core
-# busy, CiA-402 misses deadlines and its tracking can trip; an ODrive applies a
+# busy, CiA-402 misses deadlines and its tracking can trip. An ODrive applies a
 # setpoint as it comes and completes (degraded when a loaded machine makes the loop
-# miss more than 1 % of its deadlines, and by nothing else).
+# miss more than 1 % of its deadlines, and by nothing else); with a core busy, the
+# host's jitter in its unstamped estimates tripped it once in two bench runs (it
+# passed the loaded test rounds).
 MUST_COMPLETE = ("odrive",)
 
 
