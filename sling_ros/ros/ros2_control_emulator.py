@@ -17,8 +17,8 @@ The controller manager's loop runs on the emulator's own clock at the control
 period: read (the broadcaster publishes), update, write (the commands the
 controllers hold), then the plant advances one period. The stand releases the
 rig at the first command, as of the loop's last read (the state that command
-answers, when the driver answered its latest). All on an rclpy context of its own, so a test may run
-the driver's side in the same process.
+answers, when the driver answered its latest). All on an rclpy context of its
+own, so a test may run the driver's side in the same process.
 """
 from __future__ import annotations
 
