@@ -52,7 +52,8 @@ def rig_file(tmp_path: Path, backend: str = "cia402") -> Path:
 
 
 def emulator_states(run_dir: Path) -> list[dict]:
-    lines = (run_dir / "sling_emulator.log").read_text().splitlines()
+    """The emulated plant's logged states, of complete lines only (it may be writing)."""
+    lines = (run_dir / "sling_emulator.log").read_text().split("\n")[:-1]
     return [json.loads(line)["state"] for line in lines if line.startswith('{"state"')]
 
 
@@ -62,9 +63,7 @@ def wait_for_deployment(runs: Path, run: subprocess.Popen, timeout: float = 60.0
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and run.poll() is None:
         for log in runs.glob("*/sling_emulator.log"):
-            lines = log.read_text().splitlines()[:-1]  # complete lines only
-            states = [json.loads(line)["state"] for line in lines if line.startswith('{"state"')]
-            if any(s["length"] > 0.1 for s in states):
+            if any(s["length"] > 0.1 for s in emulator_states(log.parent)):
                 return
         time.sleep(0.1)
     pytest.fail(f"the winch did not pay out 0.1 m within {timeout:g} s")
