@@ -56,7 +56,8 @@ class SupervisorNode(Node):
         self.envelope = Envelope.around(self.prediction, **{k: opts[k] for k in LIMITS})
         self.protection = Protection(self.envelope, self.prediction)
         wall_period = self.mission.control_period / opts["real_time_factor"]
-        lockstep = opts["mode"] == LOCKSTEP  # the plant waits: no deadline, only a stall
+        self.lockstep = lockstep = opts["mode"] == LOCKSTEP  # the plant waits for commands:
+        # no deadline, only a stall, and no new state while the controller is silent
         deadline = opts["command_deadline"] or (math.inf if lockstep else wall_period)
         timeout = ((opts["command_timeout"] or opts["stale_timeout"]) if lockstep
                    else command_timeout(opts["command_timeout"], wall_period))
@@ -211,7 +212,11 @@ class SupervisorNode(Node):
                 return
 
     def check_liveness(self, wall: float) -> None:
-        """A silent controller trips; a plant without a new state is lost."""
+        """A silent controller trips; a plant without a new state is lost (in
+        lockstep, only while the controller answers: the plant waits for it). A
+        plant that stops between sending a state to the supervisor and to the
+        controller leaves that state unanswered: the trip's hold then waits on a
+        plant that is gone, which is lost all the same."""
         if self.summary_sent or not self.start.started:
             return
         silent = self.timing.silent_for(wall)
@@ -219,7 +224,7 @@ class SupervisorNode(Node):
             self.trip(f"controller silent: a state unanswered for {silent:.3g} s")
         elif (self.last_new_state_wall is not None
               and wall - self.last_new_state_wall > self.opts["stale_timeout"]
-              and silent <= self.timing.timeout):
+              and (silent <= self.timing.timeout or not self.lockstep)):
             self.lost = (f"plant silent: no new state for {wall - self.last_new_state_wall:.3g} s "
                          f"(last at {self.sim_time:.6g} s)")
             self.event(self.lost)
