@@ -126,8 +126,11 @@ def test_frozen_drivers_fail_the_run_within_seconds_naming_the_plant(tmp_path):
         assert "the motor drivers do not hold the sling: no state measured" in result["error"]
         assert ended - frozen < 30.0  # stale_timeout 2 s, then the bounded safe exit
         resumed = time.monotonic()  # thawed with no controller: their watchdog holds
+        # (frozen for up to 30 s, they may have to be discovered anew: seconds, not at once)
+        probe.spin_until(lambda: probe.since(resumed), 15.0, "a state from the thawed drivers")
+        first = time.monotonic()
         probe.spin_for(1.5)
-        assert_held(probe.since(resumed + 0.5))
+        assert_held(probe.since(first + 0.5))
 
 
 def test_killed_drivers_fail_the_run_within_seconds_naming_the_plant(tmp_path):
