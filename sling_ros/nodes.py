@@ -47,6 +47,17 @@ COMMAND_TIMEOUT = Param(
     "stale_timeout)", default=None, low=0.0, high_open=True, nullable=True)
 
 
+# The nodes on the loop's path (plant, controller, supervisor) keep wall time ahead of
+# other load on the host only under a realtime scheduler (measured, two busy loops on
+# two cores: 4-6 % of the ODrive rig's states answered late under the default one, none
+# under SCHED_FIFO). A real-time kernel is not needed for that.
+REALTIME_PRIORITY = Param(
+    "realtime_priority", "", "SCHED_FIFO priority of the node's threads when it keeps wall "
+    "time (every mode but lockstep); 0: the default scheduler. Refused (no CAP_SYS_NICE, "
+    "no RLIMIT_RTPRIO): a warning, and the default scheduler", default=50, kind=int, low=0,
+    low_open=False, high=99)
+
+
 def command_timeout(value: float | None, wall_period: float) -> float:
     """COMMAND_TIMEOUT as it acts: `value`, or (null) 3 control periods of wall time."""
     return value or 3.0 * wall_period
@@ -79,17 +90,17 @@ SIM = NodeSpec(
     (Param("mode", "", "lockstep: advance one control period per answered command; "
            "realtime: paced by the wall clock, commands held as they arrive",
            default=LOCKSTEP, kind=str, choices=SIM_MODES),
-     REAL_TIME_FACTOR, COMMAND_TIMEOUT),
+     REAL_TIME_FACTOR, COMMAND_TIMEOUT, REALTIME_PRIORITY),
     "the plant: publishes /clock and the sling state, integrates the commands")
 
 CONTROLLER = NodeSpec(
     "sling_control_node", "sling_control", CONTROL, RUN_MODES,
-    (RUN_MODE, REAL_TIME_FACTOR, COMMAND_TIMEOUT, *RESOLUTION),
+    (RUN_MODE, REAL_TIME_FACTOR, COMMAND_TIMEOUT, REALTIME_PRIORITY, *RESOLUTION),
     "the scheduled scenario's open-loop laws: state in, commands out")
 
 SUPERVISOR = NodeSpec(
     "sling_supervisor_node", "sling_supervisor", SUPERVISION, RUN_MODES,
-    (RUN_MODE, REAL_TIME_FACTOR, COMMAND_TIMEOUT, *RESOLUTION,
+    (RUN_MODE, REAL_TIME_FACTOR, COMMAND_TIMEOUT, REALTIME_PRIORITY, *RESOLUTION,
      Param("command_deadline", "s", "wall time after its state by which a command counts as "
            "on time; null: one control period (control_period / real_time_factor), none in "
            "lockstep", default=None, low=0.0, high_open=True, nullable=True),
@@ -119,7 +130,7 @@ DRIVE = NodeSpec(
     "sling_drive_node", "sling_drive", PLANT, (HIL,),
     (Param("rig", "", "the rig file (config/drives/*.yaml): bus, drives, scaling, timeouts",
            kind=str),
-     COMMAND_TIMEOUT),
+     COMMAND_TIMEOUT, REALTIME_PRIORITY),
     "the motor drivers: a lifecycle node on the rig's drives (CiA-402, ODrive, ros2_control), "
     "emulated or real")
 

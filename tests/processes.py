@@ -120,6 +120,17 @@ def child(parent: subprocess.Popen, executable_name: str, timeout: float = 30.0)
     raise AssertionError(f"no {executable_name} under PID {parent.pid} within {timeout} s")
 
 
+def scheduling(pid: int) -> set[tuple[int, int]]:
+    """(policy, priority) of every thread of process `pid`, read from outside it."""
+    found = set()
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            found.add((os.sched_getscheduler(int(tid)), os.sched_getparam(int(tid)).sched_priority))
+        except ProcessLookupError:  # the thread ended meanwhile
+            continue
+    return found
+
+
 class Probe:
     """A node of the test's own on `domain` that keeps the plant's states with the
     wall time each arrived (latest sample, best effort: it never slows the plant)."""

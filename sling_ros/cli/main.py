@@ -22,6 +22,7 @@ from ..core.phases import prepare
 from ..core.simulate import COLUMNS, Run, simulate, simulate_continuous
 from ..core.summary import jsonable
 from ..core.vocabulary import LOCKSTEP, PHASES, RUN_MODES
+from ..nodes import REALTIME_PRIORITY
 
 
 def _mission_args(parser: argparse.ArgumentParser) -> None:
@@ -256,7 +257,7 @@ def cmd_emulate(args) -> int:
     if rig.backend != ROS2_CONTROL and rig.bus["interface"] != "remote":
         raise ConfigError(f"{args.rig}: bus.interface = {rig.bus['interface']!r}: the emulator "
                           "serves a remote bus (ws://127.0.0.1:<port>/)")
-    serve(rig, load(args))
+    serve(rig, load(args), priority=REALTIME_PRIORITY.check(args.realtime_priority))
     return 0
 
 
@@ -334,6 +335,10 @@ def build_parser() -> argparse.ArgumentParser:
                                        "silence)")
     _mission_args(p)
     p.add_argument("--rig", required=True, metavar="FILE", help="rig file (config/drives/)")
+    p.add_argument("--realtime-priority", type=float, default=REALTIME_PRIORITY.default,
+                   metavar="0-99",
+                   help="SCHED_FIFO priority of the emulator's threads; 0: the default "
+                        f"scheduler (default: {REALTIME_PRIORITY.default})")
     p.set_defaults(func=cmd_emulate)
     p = sub.add_parser("report", help="figures and summary of a recorded run (a run directory "
                                       "or a bag)")

@@ -19,6 +19,7 @@ import threading
 from can_remote.server import RemoteServer
 
 from ..core.config import Mission
+from ..scheduling import realtime
 from .emulator import ENCODERS, EmulatedPlant, emulator_for
 from .rig import ROS2_CONTROL, Rig, remote_port
 
@@ -45,8 +46,11 @@ def _inject(emulator: EmulatedPlant, line: str) -> str:
 
 
 def serve(rig: Rig, mission: Mission, report_period: float = 0.1, out=sys.stdout,
-          commands=sys.stdin, stop: threading.Event | None = None) -> None:
-    """Run the emulated rig (and its CAN bridge) until `stop` is set (or SIGINT)."""
+          commands=sys.stdin, stop: threading.Event | None = None, priority: int = 0) -> None:
+    """Run the emulated rig (and its CAN bridge) until `stop` is set (or SIGINT),
+    its threads under SCHED_FIFO at `priority` if not 0: drives and physics do not
+    share the host's CPU, so the emulator should not be starved by the host's load."""
+    refused = realtime(priority) if priority else None
     closing = []
     if rig.backend == ROS2_CONTROL:
         from ..ros.ros2_control_emulator import EmulatedRos2ControlRig
@@ -67,7 +71,8 @@ def serve(rig: Rig, mission: Mission, report_period: float = 0.1, out=sys.stdout
         out.write(json.dumps(what) + "\n")
         out.flush()
 
-    say(ready=ready)
+    say(ready=ready, scheduling=refused or (f"SCHED_FIFO priority {priority}" if priority
+                                            else "the default scheduler"))
     try:
         while not stop.is_set():
             if commands is None:

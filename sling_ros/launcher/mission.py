@@ -27,8 +27,8 @@ from ..core.vocabulary import (DRIVER_MODES, DRIVERS, HIL, LOCKSTEP, OUTCOME_ABO
                                OUTCOME_TRIPPED, RUN_MODES)
 from ..drives.rig import COMMAND_DELAY_CYCLES, load_rig
 from ..drives.scaling import Scaling
-from ..nodes import (COMMAND_TIMEOUT, CONTROLLER, DRIVE, NODES, RECORDER, SIM, SUPERVISOR,
-                     command_timeout)
+from ..nodes import (COMMAND_TIMEOUT, CONTROLLER, DRIVE, NODES, REALTIME_PRIORITY, RECORDER,
+                     SIM, SUPERVISOR, command_timeout)
 from .processes import (DOMAIN_IDS,  RunError, dead, graph, graph_params, ros_domain,
                         EMULATOR, start_emulator, start_nodes, stop_nodes)
 from ..ros import names
@@ -165,7 +165,10 @@ def _run(ms: Mission, opts: RunOptions, progress) -> tuple[int, dict]:
                                                 _node_options(opts), bag, specs).text())
             emulator = None
             if opts.mode == HIL and load_rig(opts.rig).emulated:
-                emulator = start_emulator(ms, opts.rig, domain, logs, opts.startup_timeout)
+                priority = (opts.node_options or {}).get(REALTIME_PRIORITY.name)
+                emulator = start_emulator(ms, opts.rig, domain, logs, opts.startup_timeout,
+                                          REALTIME_PRIORITY.default if priority is None
+                                          else REALTIME_PRIORITY.check(priority))
             procs = start_nodes(specs, params_path, domain, logs)
             if emulator is not None:
                 procs.append(emulator)  # stopped after the nodes, as the plant it is

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from ..core.errors import SlingError
 from ..core.vocabulary import loop_mode
-from ..nodes import NODES, PACKAGE, RECORDER, RECORDING, SIM, NodeSpec
+from ..nodes import NODES, PACKAGE, REALTIME_PRIORITY, RECORDER, RECORDING, SIM, NodeSpec
 from ..ros.runner import ACK_WAIT, DUMP_STACKS, EXIT_WAIT
 
 DOMAIN_IDS = range(0, 102)  # the ROS_DOMAIN_IDs ROS 2 documents as safe on Linux
@@ -119,8 +119,8 @@ def start_nodes(specs, params_path: Path, domain: int, log_dir: Path) -> Procs:
 EMULATOR = "sling_emulator"  # its log file and its name in node_exit_codes
 
 
-def start_emulator(ms, rig_path: str, domain: int, log_dir: Path, timeout: float
-                   ) -> tuple[str, subprocess.Popen]:
+def start_emulator(ms, rig_path: str, domain: int, log_dir: Path, timeout: float,
+                   priority: int = REALTIME_PRIORITY.default) -> tuple[str, subprocess.Popen]:
     """`sling emulate` for the rig file (its drives on the mission's plant), once it is
     ready (its CAN bridge listening on 127.0.0.1, or its ros2_control stand-ins on
     `domain`); the plant's own states go to its log."""
@@ -130,7 +130,8 @@ def start_emulator(ms, rig_path: str, domain: int, log_dir: Path, timeout: float
     log_path = log_dir / f"{EMULATOR}.log"
     with open(log_path, "w") as log:
         proc = subprocess.Popen([executable("sling"), "emulate", "--config", str(mission_path),
-                                 "--rig", str(rig_path)], stdout=log, stderr=subprocess.STDOUT,
+                                 "--rig", str(rig_path), "--realtime-priority", str(priority)],
+                                stdout=log, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, env=node_environment(domain),
                                 preexec_fn=_end_with_parent)
     deadline = time.monotonic() + timeout

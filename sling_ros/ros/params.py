@@ -35,8 +35,9 @@ def declare(node: Node, params: Iterable[Param]) -> dict[str, Any]:
         try:
             if default is None:
                 node.declare_parameter(p.name, ptype, descriptor(p))
-            else:
-                node.declare_parameter(p.name, default, descriptor(p))
+            else:  # numbers as doubles, whole ones too (a params file may write 50 or 50.0)
+                node.declare_parameter(p.name, default if p.kind is str else float(default),
+                                       descriptor(p))
             values[p.name] = node.get_parameter(p.name).value
         except ParameterUninitializedException:
             values[p.name] = None

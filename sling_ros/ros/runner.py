@@ -27,6 +27,9 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
 from ..core.errors import SlingError
+from ..core.vocabulary import LOCKSTEP
+from ..nodes import REALTIME_PRIORITY
+from ..scheduling import realtime
 
 EXIT_BAD_CONFIG = 2
 SPIN_SLICE = 0.05  # s: how soon a spinning node sees a signal
@@ -96,6 +99,7 @@ def run_node(make: Callable[[], Node], args: list[str] | None = None) -> int:
     node = None
     try:
         node = make()
+        prioritise(node)
         hot = getattr(node, "hot_subscriptions", ())
         executor = HotPathExecutor(hot) if hot else SingleThreadedExecutor()
         executor.add_node(node)
@@ -112,6 +116,22 @@ def run_node(make: Callable[[], Node], args: list[str] | None = None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def prioritise(node: Node) -> None:
+    """A node that declares REALTIME_PRIORITY and keeps wall time (no `mode`
+    parameter, or one other than lockstep) puts its process under SCHED_FIFO."""
+    if not node.has_parameter(REALTIME_PRIORITY.name):
+        return
+    priority = int(node.get_parameter(REALTIME_PRIORITY.name).value)
+    lockstep = node.has_parameter("mode") and node.get_parameter("mode").value == LOCKSTEP
+    if priority and not lockstep:
+        refused = realtime(priority)
+        if refused:
+            node.get_logger().warning(f"{refused}: the default scheduler, so other load on "
+                                      "this host can delay the loop")
+        else:
+            node.get_logger().info(f"threads under SCHED_FIFO, priority {priority}")
 
 
 def deliver(node: Node, deadline: float) -> bool:

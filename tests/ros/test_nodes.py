@@ -6,6 +6,8 @@ from __future__ import annotations
 import importlib
 import math
 import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -404,3 +406,31 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
     _, _, samples = mission_samples(tmp_path / "bag")
     assert samples[0].t == sup.measured.first[0]  # the report starts where the supervisor did
     assert len(samples) >= sup.measured.samples
+
+
+# A node declaring the parameters as the loop's nodes do; whether ros.runner puts it
+# under SCHED_FIFO (in a process of its own: never pytest's threads).
+PRIORITISED = """
+import os, sys, rclpy
+from rclpy.parameter import Parameter
+from sling_ros.ros.runner import prioritise
+rclpy.init()
+for mode, priority in (("lockstep", 50.0), ("realtime", 0.0), (None, 50.0)):
+    given = [Parameter("realtime_priority", value=priority)]
+    given += [Parameter("mode", value=mode)] if mode else []  # the drive node has none
+    node = rclpy.create_node("prioritised", parameter_overrides=given,
+                             automatically_declare_parameters_from_overrides=True)
+    prioritise(node)
+    print(mode, sorted({os.sched_getscheduler(int(t)) for t in os.listdir("/proc/self/task")}))
+    node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def test_only_a_node_that_keeps_wall_time_goes_under_sched_fifo(ros):
+    out = subprocess.run([sys.executable, "-c", PRIORITISED], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.splitlines() == [f"lockstep [{os.SCHED_OTHER}]",  # runs flat out
+                                       f"realtime [{os.SCHED_OTHER}]",  # priority 0: off
+                                       f"None [{os.SCHED_FIFO}]"]  # every thread, DDS's too

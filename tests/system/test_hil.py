@@ -6,6 +6,7 @@ emulator's own log of its plant."""
 from __future__ import annotations
 
 import json
+import os
 import socket
 import subprocess
 import time
@@ -14,8 +15,9 @@ from pathlib import Path
 import pytest
 import yaml
 
+from sling_ros.nodes import REALTIME_PRIORITY
 from tests.conftest import CONFIG, closed_loop
-from tests.processes import child, end, explicit_domain, sling_command
+from tests.processes import child, end, explicit_domain, scheduling, sling_command
 
 RIGS = {"cia402": CONFIG / "drives" / "cia402_emulated.yaml",
         "odrive": CONFIG / "drives" / "odrive_emulated.yaml",
@@ -128,6 +130,11 @@ def test_a_lost_drive_node_leaves_the_drives_stopping_by_themselves(tmp_path, ba
     try:
         drive = child(run, "sling_drive_node")
         wait_for_deployment(tmp_path / "runs", run)  # the winch reeling out
+        # the loop's nodes and the emulator under SCHED_FIFO, the recorder not
+        fifo = {(os.SCHED_FIFO, REALTIME_PRIORITY.default)}
+        for name in ("sling_drive_node", "sling_control_node", "sling_supervisor_node", "emulate"):
+            assert scheduling(child(run, name)) == fifo, name
+        assert scheduling(child(run, "sling_recorder_node")) == {(os.SCHED_OTHER, 0)}
         subprocess.run(["kill", f"-{sig}", str(drive)], check=True)
         out, err = run.communicate(timeout=120)
     finally:
