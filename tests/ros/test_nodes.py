@@ -408,6 +408,38 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
     assert len(samples) >= sup.measured.samples
 
 
+def test_drivers_that_stop_after_a_silent_controller_tripped_are_lost(ros):
+    """Outside lockstep a plant with no new state is lost even while its last state
+    is unanswered: the controller went silent (a trip), then the drivers stopped,
+    and the trip's hold would wait on a plant that is gone."""
+    from sling_ros.nodes import SIM
+    params = launcher_params(mission("lab_tabletop"), "drivers",
+                             specs=[s for s in NODES if s.name not in (SIM.name, "sling_recorder")])
+    params.nodes["sling_supervisor"]["stale_timeout"] = 0.5
+    ros(params)
+    drivers, ctrl, sup, op = StreamingDrivers(mission("lab_tabletop")), ControlNode(), \
+        SupervisorNode(), Operator()
+    ex = SingleThreadedExecutor()
+    for n in (drivers, ctrl, sup, op):
+        ex.add_node(n)
+    try:
+        spin_until(ex, lambda: op.triggers[names.START].service_is_ready()
+                   and sup.start.waiting > 5)
+        assert op.call(ex, names.START).success
+        spin_until(ex, lambda: len(drivers.commands) > 20)
+        ex.remove_node(ctrl)  # the controller falls silent, the drivers go on
+        spin_until(ex, lambda: sup.protection.tripped_at is not None)
+        assert any(e["event"].startswith("trip: controller silent") for e in sup.events), sup.events
+        ex.remove_node(drivers)  # then the drivers stop: their last state unanswered
+        stopped = time.monotonic()
+        assert sup.timing.silent_for(stopped) > 0.0
+        spin_until(ex, lambda: sup.summary_sent, timeout=5.0)
+        assert sup.lost.startswith("plant silent: no new state for ")
+        assert time.monotonic() - stopped < 0.5 + 1.0  # stale_timeout, and the spin's slack
+    finally:
+        for n in (drivers, ctrl, sup, op):
+            n.destroy_node()
+
 # A node declaring the parameters as the loop's nodes do; whether ros.runner puts it
 # under SCHED_FIFO (in a process of its own: never pytest's threads).
 PRIORITISED = """
