@@ -1,6 +1,8 @@
 """Benchmark: the HIL loop. The lab mission through `sling run --mode hil` on each
-emulated rig (CiA-402, ODrive, ros2_control) at 100 Hz, idle and with one core
-loaded by a bounded busy-loop process: cycle (SYNC, or the cycle's start) ->
+emulated rig (CiA-402, ODrive, ros2_control) at 100 Hz, idle and with one or
+both cores loaded by bounded busy-loop processes, the loop's nodes and the
+emulator under SCHED_FIFO (`--realtime-priority 50`, the default) and under the
+default scheduler (`--realtime-priority 0`): cycle (SYNC, or the cycle's start) ->
 command-out latency (p50/p99/max, the drive node's own measure), cycle jitter
 (how late each cycle started), cycles with missing feedback, the supervisor's
 state->command latency and deadline misses, the longest gap of the driver's
@@ -9,7 +11,8 @@ watchdog; ros2_control: the joint states), CPU seconds per process, the outcome,
 and how close the run comes to the offline one (peak tension, final kinetic
 energy and hub rate at the mission's end).
 
-    .venv/bin/python bench/hil_loop.py [--backend cia402 ...] [--repeat 1] [--json]
+    .venv/bin/python bench/hil_loop.py [--backend cia402 ...] [--busy 0 1 2]
+        [--priority 50 0] [--repeat 1] [--json]
 """
 from __future__ import annotations
 
@@ -64,14 +67,15 @@ def cpu_seconds(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / TICK  # utime + stime
 
 
-def run(backend: str, loaded: bool) -> dict:
-    load = subprocess.Popen([sys.executable, "-c", BUSY_LOOP]) if loaded else None
+def run(backend: str, busy: int, priority: int) -> dict:
+    loads = [subprocess.Popen([sys.executable, "-c", BUSY_LOOP]) for _ in range(busy)]
     cpu: dict[str, float] = {}
     try:
         with tempfile.TemporaryDirectory(prefix="sling-bench-") as tmp:
             proc = subprocess.Popen(
                 [SLING, "run", "--config", str(CONFIG), "--mode", "hil", "--rig", str(RIGS[backend]),
-                 "--json", "--timeout", "100", "--runs-dir", tmp],
+                 "--json", "--timeout", "100", "--runs-dir", tmp,
+                 "--realtime-priority", str(priority)],
                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
             seen: dict[int, tuple[str, float]] = {}
             while proc.poll() is None:  # the last CPU reading of each process before it ends
@@ -85,7 +89,7 @@ def run(backend: str, loaded: bool) -> dict:
             for name, value in seen.values():
                 cpu[name] = cpu.get(name, 0.0) + value
     finally:
-        if load is not None:
+        for load in loads:
             load.kill()
             load.wait()
     result = json.loads(out)
@@ -100,13 +104,14 @@ def offline_summary() -> dict:
     return simulate(load_mission(CONFIG)).summary
 
 
-def row(backend: str, load: str, r: dict, offline: dict) -> dict:
+def row(backend: str, busy: int, priority: int, r: dict, offline: dict) -> dict:
     d, t = r.get("drives", {}), r.get("timing", {})
 
     def vs_offline(key: str) -> str:
         return f"{100 * (r[key] / offline[key] - 1):+.1f} %" if r.get(key) else "-"
     return {
-        "backend": backend, "load": load, "outcome": r.get("outcome"),
+        "backend": backend, "busy_cores": busy,
+        "scheduler": f"FIFO {priority}" if priority else "default", "outcome": r.get("outcome"),
         "peak_tension": vs_offline("peak_tension_N"),
         "final_energy": vs_offline("final_kinetic_energy_J"),
         "final_rate": vs_offline("final_hub_rate_rad_s"),
@@ -127,12 +132,17 @@ def row(backend: str, load: str, r: dict, offline: dict) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--backend", nargs="+", choices=list(RIGS), default=list(RIGS))
+    parser.add_argument("--busy", nargs="+", type=int, choices=(0, 1, 2), default=[0, 1, 2],
+                        help="cores loaded by busy loops")
+    parser.add_argument("--priority", nargs="+", type=int, default=[50, 0],
+                        help="--realtime-priority of the runs (0: the default scheduler)")
     parser.add_argument("--repeat", type=int, default=1, help="runs per configuration")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     offline = offline_summary()
-    rows = [row(backend, name, run(backend, loaded), offline) for backend in args.backend
-            for loaded, name in ((False, "idle"), (True, "1 core busy")) for _ in range(args.repeat)]
+    rows = [row(backend, busy, priority, run(backend, busy, priority), offline)
+            for backend in args.backend for busy in args.busy for priority in args.priority
+            for _ in range(args.repeat)]
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
@@ -143,10 +153,10 @@ def main() -> int:
         print("| " + " | ".join(str(r[k]) for k in keys) + " |")
     for r in rows:
         if r["why"]:
-            print(f"  {r['backend']}, {r['load']}: {r['why']}")
+            print(f"  {r['backend']}, {r['busy_cores']} busy, {r['scheduler']}: {r['why']}")
     print("\nCPU seconds per process over a run (start-up, the 11.9 s mission, the hold check):")
     for r in rows:
-        print(f"  {r['backend']:<12} {r['load']:<12} " + ", ".join(f"{k} {v}" for k, v in r["cpu_s"].items()))
+        print(f"  {r['backend']:<12} {r['busy_cores']} busy  {r['scheduler']:<8} " + ", ".join(f"{k} {v}" for k, v in r["cpu_s"].items()))
     return 0
 
 

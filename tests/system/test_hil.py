@@ -78,15 +78,6 @@ def hil(tmp_path: Path, backend: str, *args: str) -> list[str]:
 
 
 OUTCOME_CODES = {"complete": 0, "degraded": 4, "tripped": 1, "failed": 5}
-# Measured (msg_docs/drives.md): on ros2_control, whose commands come back through
-# four ROS hops, the tabletop's tether angle drifts up to 0.13 rad early in the
-# deployment and can cross the envelope's 10 %: a trip, as it must be. With a core
-# busy, CiA-402 misses deadlines and its tracking can trip. An ODrive applies a
-# setpoint as it comes and completes (degraded when a loaded machine makes the loop
-# miss more than 1 % of its deadlines, and by nothing else); with a core busy, the
-# host's jitter in its unstamped estimates tripped it once in two bench runs (it
-# passed the loaded test rounds).
-MUST_COMPLETE = ("odrive",)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -96,23 +87,22 @@ def test_the_lab_mission_through_the_stack_ends_honestly_and_leaves_the_rig_stop
     result = json.loads(out.stdout)
     why = (result.get("error"), result.get("violations"), out.stderr[-2000:])
     assert OUTCOME_CODES.get(result["outcome"]) == out.returncode, why
-    if backend in MUST_COMPLETE:
-        late_only = result["violations"] and all(v.startswith("deadline misses")
-                                                  for v in result["violations"])
-        assert result["outcome"] == "complete" or (result["outcome"] == "degraded" and late_only), why
+    # every backend completes, a loaded host too: the loop's nodes and the emulator run
+    # under SCHED_FIFO (bench/hil_loop.py: on the default scheduler, with a core busy,
+    # CiA-402 tripped and ODrive and ros2_control missed deadlines)
+    assert result["outcome"] == "complete", why
     assert result["node_exit_codes"] == {n: 0 for n in result["node_exit_codes"]}
     last = emulator_states(Path(result["run_dir"]))[-1]
-    if result["outcome"] in ("complete", "degraded"):
-        # the supervisor's envelope held throughout: the measured state within 10 % of
-        # the offline prediction's peak hub rate, tether angle and final length, no
-        # tension trip; how much closer it comes depends on the loop's timing, which
-        # bench/hil_loop.py measures
-        offline = closed_loop("lab_tabletop").summary
-        assert result["mission_time_s"] == pytest.approx(offline["mission_time_s"], rel=0.1)
-        assert result["final_length_m"] == pytest.approx(1.0, abs=1e-5)
-        assert result["drivers_hold"]["why_not"] is None
-        assert last["length"] == pytest.approx(1.0, abs=1e-6)
-    # the plant's own last states, whatever the outcome: the winch still, both drives
+    # the supervisor's envelope held throughout: the measured state within 10 % of the
+    # offline prediction's peak hub rate, tether angle and final length, no tension
+    # trip; how much closer it comes depends on the loop's timing, which
+    # bench/hil_loop.py measures
+    offline = closed_loop("lab_tabletop").summary
+    assert result["mission_time_s"] == pytest.approx(offline["mission_time_s"], rel=0.1)
+    assert result["final_length_m"] == pytest.approx(1.0, abs=1e-5)
+    assert result["drivers_hold"]["why_not"] is None
+    assert last["length"] == pytest.approx(1.0, abs=1e-6)
+    # the plant's own last states: the winch still, both drives
     # disabled by the drive node's stop (CiA-402: READY TO SWITCH ON, or SWITCH ON
     # DISABLED once their heartbeat consumer has seen the driver go; ODrive: IDLE, the
     # winch braked; ros2_control: zero torque, rate 0), never left enabled
@@ -140,11 +130,7 @@ def test_a_lost_drive_node_leaves_the_drives_stopping_by_themselves(tmp_path, ba
     finally:
         end(run)
     result = json.loads(out)
-    # a lost node fails the mission; a rig not sure to complete (MUST_COMPLETE above)
-    # may have tripped before the signal: then the drives' stop comes on top of the
-    # trip's hold
-    outcomes = ("failed",) if backend in MUST_COMPLETE else ("failed", "tripped")
-    assert result["outcome"] in outcomes, err
+    assert result["outcome"] == "failed", err  # a lost node fails the mission
     assert run.returncode == OUTCOME_CODES[result["outcome"]], err
     states = emulator_states(Path(result["run_dir"]))
     moving = [s for s in states if s["length_rate"] > 0.01]
