@@ -40,6 +40,7 @@ EXIT_CODES = {OUTCOME_COMPLETE: 0, OUTCOME_TRIPPED: 1, OUTCOME_ABORTED: 1,
               OUTCOME_DEGRADED: 4, OUTCOME_FAILED: 5}
 ABORT_WAIT = 10.0  # s for the supervisor's summary after an abort `sling run` asks for
 HOLD_WAIT = 10.0  # s for the drivers' measured winch to stop before the controller is stopped
+PLANT_GONE = 1.0  # s without a state that ends that wait: drivers that are lost cannot be watched
 HOLD_WATCH = 2.0  # s the drivers must hold by themselves once the controller has stopped
 LOG_TAIL = 4000  # characters of a failed node's log kept in the result
 
@@ -349,15 +350,21 @@ def _wait(watcher: GraphWatcher, condition, timeout: float) -> bool:
 def _leave_drivers_holding(ms: Mission, watcher: GraphWatcher, procs, opts: RunOptions
                            ) -> dict:
     """Drivers mode: once the measured winch has stopped (the controller holds the
-    final state, or the safe hold after a trip or an abort), stop the controller and
+    final state, or the safe hold after a trip or an abort), or no state has come
+    for PLANT_GONE (lost drivers: no stop to wait for), stop the controller and
     watch the drivers hold the sling by themselves (their command watchdog, the
     contract's): from when their hold acts, at most a command timeout, the cycle that
     finds it and the drives' own command delay (hil: the rig's backend) after the
     controller's last command, the drives applying that command until then.
     Returns what was seen; `why_not` says why it is not a hold."""
     prediction = Prediction(prepare(ms))
-    _wait(watcher, lambda: watcher.states and prediction.winch_stopped(watcher.states[-1][1]),
-          HOLD_WAIT)
+    began = time.monotonic()
+
+    def stopped_or_gone() -> bool:
+        arrived, state = watcher.states[-1] if watcher.states else (began, None)
+        return (state is not None and prediction.winch_stopped(state)
+                or time.monotonic() - arrived > PLANT_GONE)
+    _wait(watcher, stopped_or_gone, HOLD_WAIT)
     stop_nodes([(n, p) for n, p in procs if n == CONTROLLER.executable])
     delay = COMMAND_DELAY_CYCLES[load_rig(opts.rig).backend] if opts.rig else 0
     since = time.monotonic() + (1 + delay) * ms.control_period + command_timeout(
