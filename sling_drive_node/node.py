@@ -211,6 +211,8 @@ class DriveNode(LifecycleNode):
             sample = self.backend.cycle()
             trouble = self.monitor.check(sample, self.backend.status(),
                                          moving=self.first_command.is_set())
+            trouble = trouble or (self.backend.bus_errors.problem()
+                                  if self.backend.bus_errors else "")
         except SlingError as exc:
             sample, trouble = None, str(exc)
         if trouble and not self.problem:
@@ -375,6 +377,8 @@ class DriveNode(LifecycleNode):
             timing.update(cycles=self.backend.cycles, missed_cycles=self.backend.missed,
                           skipped_syncs=self.skipped_syncs,
                           heartbeat_gap_max_ms=f"{1e3 * self.backend.heartbeat_gap:.4g}")
+        if self.backend is not None and self.backend.bus_errors is not None:
+            timing.update(self.backend.bus_errors.values())
         array.status.append(convert.status(self.get_name(), level, message, {
             "published_states": self.published, names.WATCHDOG_EVENTS_KEY: self.watchdog_events,
             "rejected_commands": self.rejected, "foreign_commands": self.foreign, **timing}))

@@ -332,7 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
                                        "plant, on a CAN bridge at 127.0.0.1 (ros2_control: "
                                        "stand-ins for its controllers on ROS_DOMAIN_ID) (JSON "
                                        "lines out; faults in: fault AXIS [CODE], freeze ENCODER, "
-                                       "silence)")
+                                       "silence, bus KIND)")
     _mission_args(p)
     p.add_argument("--rig", required=True, metavar="FILE", help="rig file (config/drives/)")
     p.add_argument("--realtime-priority", type=float, default=REALTIME_PRIORITY.default,

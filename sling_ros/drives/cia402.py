@@ -23,12 +23,13 @@ import threading
 import time
 from collections import deque
 
+import can
 import canopen
 from canopen.emcy import EmcyError
 
 from ..core.dynamics import SlingState
 from ..core.safety import LatencyHistogram
-from .drive import AxisStatus, Backend, DriveError, RigSample
+from .drive import AxisStatus, Backend, BusErrors, DriveError, RigSample
 from .rig import CIA402, COMMAND_DELAY_CYCLES, HUB, QUICK_STOP_RAMP, WINCH, Rig
 from .scaling import Scaling, unwrap
 
@@ -49,6 +50,9 @@ MODES = {HUB: MODE_CST, WINCH: MODE_CSV}
 # 0x605A: 2 = ramp, then SWITCH ON DISABLED; 6 = ramp (the winch: to rate 0) and stay
 QUICK_STOP_OPTION = {QUICK_STOP_RAMP: 2, "hold": 6}
 ABORT_QUICK_STOP = 3  # 0x6007: on lost communication, the quick stop
+# a frame the bus cannot send (socketcan: bus off, a full queue; python-can-remote: its
+# socket) is a DriveError like any other failure of a drive, never a crashed cycle
+SEND_ERRORS = (can.CanError, OSError)
 NMT_RESET_NODE = 0x81
 EMCY_KEPT = 10
 # The PDO map (transmission type 1: every SYNC); TPDO3 carries the auxiliary inputs
@@ -129,14 +133,14 @@ class Cia402Axis:
         try:
             obj = self.node.sdo[index] if sub is None else self.node.sdo[index][sub]
             obj.raw = value
-        except (canopen.SdoAbortedError, canopen.SdoCommunicationError) as exc:
+        except (canopen.SdoAbortedError, canopen.SdoCommunicationError, *SEND_ERRORS) as exc:
             raise DriveError(f"{self.name}: writing 0x{index:04X}"
                              f"{'' if sub is None else f':{sub}'} = {value}: {exc}") from None
 
     def sdo_read(self, index: int, sub: int | None = None) -> int:
         try:
             return (self.node.sdo[index] if sub is None else self.node.sdo[index][sub]).raw
-        except (canopen.SdoAbortedError, canopen.SdoCommunicationError) as exc:
+        except (canopen.SdoAbortedError, canopen.SdoCommunicationError, *SEND_ERRORS) as exc:
             raise DriveError(f"{self.name}: reading 0x{index:04X}"
                              f"{'' if sub is None else f':{sub}'}: {exc}") from None
 
@@ -254,7 +258,10 @@ class Cia402Axis:
         pdo_map = self.node.rpdo[1]
         pdo_map[CONTROLWORD].raw = self.controlword
         pdo_map[TARGET[self.name]].raw = target
-        pdo_map.transmit()
+        try:
+            pdo_map.transmit()
+        except SEND_ERRORS as exc:
+            raise DriveError(f"{self.name}: sending its RPDO: {exc}") from None
 
     def status(self) -> AxisStatus:
         with self.lock:
@@ -277,6 +284,8 @@ class Cia402Backend(Backend):
         self.rig, self.period = rig, control_period
         self.scale = Scaling(rig)
         self.network = canopen.Network()
+        self.bus_errors = BusErrors()
+        self.network.listeners.append(self.bus_errors)  # the Notifier that connect starts
         self.axes = {name: Cia402Axis(self.network, name, rig) for name in (HUB, WINCH)}
         self.silent = threading.Event()  # set: the heartbeat stops
         self.heartbeat_gap = 0.0  # s, the longest between two of our heartbeats
@@ -336,7 +345,10 @@ class Cia402Backend(Backend):
         for axis in self.axes.values():
             with axis.lock:
                 axis.received.clear()
-        self.network.sync.transmit()
+        try:
+            self.network.sync.transmit()
+        except SEND_ERRORS as exc:
+            raise DriveError(f"sending SYNC: {exc}") from None
         self.sync_time = time.monotonic()
         deadline = self.sync_time + self.rig.feedback_timeout(self.period)
         while any(a.received != a.expected for a in self.axes.values()) and \

@@ -188,6 +188,7 @@ class EmulatedCia402Rig(EmulatedPlant):
         self.network = canopen.Network()
         self.network.connect(interface="virtual", channel=channel or rig.bus["channel"],
                              receive_own_messages=False)
+        self.can_bus = self.network.bus
         self.drives = {name: EmulatedDrive(self.network, name, rig) for name in AXES}
         self.network.subscribe(0x80, self._on_sync)
         self.syncs = self.free_steps = 0

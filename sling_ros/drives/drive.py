@@ -13,6 +13,8 @@ import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
+import can
+
 from ..core.dynamics import SlingState
 from ..core.errors import SlingError
 
@@ -55,6 +57,66 @@ class AxisStatus:
     faulted: bool = False
 
 
+# SocketCAN's error frames (linux/can/error.h): the class bits in the frame's id
+CAN_ERR_CRTL, CAN_ERR_BUSOFF, CAN_ERR_RESTARTED, CAN_ERR_CNT = 0x04, 0x40, 0x100, 0x200
+# data[1] of a controller problem (CAN_ERR_CRTL)
+CTRL_WARNING, CTRL_PASSIVE, CTRL_ACTIVE = 0x0C, 0x30, 0x40  # RX|TX warning, RX|TX passive
+BUS_ACTIVE, BUS_WARNING, BUS_PASSIVE, BUS_OFF = "error active", "error warning", \
+    "error passive", "bus off"
+
+
+# What `sling emulate` injects as `bus KIND`: (class bits, data[1], the TX error counter)
+BUS_FAULTS = {"warning": (CAN_ERR_CRTL | CAN_ERR_CNT, CTRL_WARNING, 96),
+              "passive": (CAN_ERR_CRTL | CAN_ERR_CNT, CTRL_PASSIVE, 128),
+              "off": (CAN_ERR_BUSOFF | CAN_ERR_CNT, 0, 255),
+              "restarted": (CAN_ERR_RESTARTED | CAN_ERR_CNT, 0, 0)}
+
+
+def error_frame(kind: str) -> can.Message:
+    """An error frame of the host's controller as socketcan delivers it (BUS_FAULTS)."""
+    bits, ctrl, tx_errors = BUS_FAULTS[kind]
+    return can.Message(arbitration_id=bits, is_error_frame=True, is_extended_id=False,
+                       data=bytes([0, ctrl, 0, 0, 0, 0, tx_errors, 0]))
+
+
+class BusErrors:
+    """The host's CAN controller as its error frames tell (socketcan delivers them to
+    every socket; python-can's virtual and remote buses carry those an emulator
+    sends): how many came, its error state and its last TX and RX error counters.
+    A listener of the bus's Notifier."""
+
+    def __init__(self):
+        self.frames = 0
+        self.state = BUS_ACTIVE
+        self.tx_errors = self.rx_errors = 0
+
+    def __call__(self, msg) -> None:
+        if not msg.is_error_frame:
+            return
+        self.frames += 1
+        kind, data = msg.arbitration_id, bytes(msg.data).ljust(8, b"\0")
+        if kind & CAN_ERR_BUSOFF:
+            self.state = BUS_OFF
+        elif kind & CAN_ERR_RESTARTED:
+            self.state = BUS_ACTIVE
+        elif kind & CAN_ERR_CRTL:
+            self.state = (BUS_PASSIVE if data[1] & CTRL_PASSIVE else BUS_WARNING
+                          if data[1] & CTRL_WARNING else BUS_ACTIVE if data[1] & CTRL_ACTIVE
+                          else self.state)
+        if kind & CAN_ERR_CNT:
+            self.tx_errors, self.rx_errors = data[6], data[7]
+
+    def problem(self) -> str:
+        """Why the drives must stop ('' if they need not): bus off, the controller
+        sends nothing, so no setpoint reaches a drive."""
+        return "CAN bus off: the host's CAN controller sends nothing" if self.state == BUS_OFF \
+            else ""
+
+    def values(self) -> dict[str, str | int]:
+        return {"bus_state": self.state, "bus_error_frames": self.frames,
+                "bus_tx_error_counter": self.tx_errors, "bus_rx_error_counter": self.rx_errors}
+
+
 class Backend(ABC):
     """The rig's drives on one bus. Lifecycle: configure (bus open, drives found,
     PDOs and scaling set) -> activate (operational, enabled, cycling) -> deactivate
@@ -65,6 +127,7 @@ class Backend(ABC):
     # the next (ODrive, ros2_control), so the driver's cycle locks to it; False: the
     # driver's clock samples them (CiA-402's SYNC)
     paced_by_drives = False
+    bus_errors: BusErrors | None = None  # a CAN backend's; None: not on a CAN bus
 
     @abstractmethod
     def configure(self) -> dict[str, dict]:

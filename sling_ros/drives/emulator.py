@@ -27,7 +27,7 @@ from ..core.controller import HubRateControl
 from ..core.phases import prepare
 from ..core.plant import Plant
 from ..core.simulate import warm_up
-from .drive import ramped_down
+from .drive import error_frame, ramped_down
 from .rig import CIA402, HUB, TETHER_ANGLE, WINCH, Rig
 from .scaling import Scaling
 
@@ -74,6 +74,14 @@ class EmulatedPlant:
     def silence(self) -> None:
         """Bus silence, as a cut cable: the drives send and receive nothing."""
         raise NotImplementedError
+
+    can_bus = None  # the CAN emulators' python-can bus
+
+    def bus_error(self, kind: str) -> None:
+        """The host's CAN controller reports `kind` (drive.BUS_FAULTS) in an error frame."""
+        if self.can_bus is None:
+            raise ValueError("a rig on ros2_control has no CAN bus")
+        self.can_bus.send(error_frame(kind))
 
     def close(self) -> None:
         raise NotImplementedError

@@ -33,7 +33,7 @@ import can
 
 from ..core.dynamics import SlingState
 from ..core.safety import LatencyHistogram
-from .drive import AxisStatus, Backend, DriveError, RigSample, ramped_down
+from .drive import AxisStatus, Backend, BusErrors, DriveError, RigSample, ramped_down
 from .rig import COMMAND_DELAY_CYCLES, HUB, ODRIVE, TETHER_ANGLE, WINCH, Rig
 from .scaling import Scaling
 
@@ -242,7 +242,8 @@ class OdriveBackend(Backend):
         except Exception as exc:  # python-can raises several kinds: name the bus
             raise DriveError(f"cannot open the CAN bus {bus['interface']}:{bus['channel']}: "
                              f"{exc}") from None
-        self.notifier = can.Notifier(self.bus, [self._on_message])
+        self.bus_errors = BusErrors()
+        self.notifier = can.Notifier(self.bus, [self._on_message, self.bus_errors])
         deadline = time.monotonic() + self.timing["boot_timeout"]
         identity = {}
         for name, node in self.nodes.items():

@@ -86,6 +86,7 @@ class EmulatedOdriveRig(EmulatedPlant):
         self.bus = can.Bus(interface="virtual", channel=channel or rig.bus["channel"],
                            receive_own_messages=False)
         self.notifier = can.Notifier(self.bus, [self._on_message])
+        self.can_bus = self.bus
         self.running = True
         self.thread = threading.Thread(target=self._own_cycle, name="odrive-cycle", daemon=True)
         self.thread.start()

@@ -7,7 +7,8 @@ It prints one JSON line when the bridge listens ({"ready": ...}), then the plant
 own state every `report_period` ({"state": ...}), so a test or an operator sees
 what the rig does whatever the driver says. Faults are injected on its standard
 input, one per line: `fault hub [code]`, `freeze hub|winch|tether_angle`,
-`silence`."""
+`silence`, `bus warning|passive|off|restarted` (an error frame of the host's CAN
+controller, as socketcan delivers it)."""
 from __future__ import annotations
 
 import json
@@ -20,6 +21,7 @@ from can_remote.server import RemoteServer
 
 from ..core.config import Mission
 from ..scheduling import realtime
+from .drive import BUS_FAULTS
 from .emulator import ENCODERS, EmulatedPlant, emulator_for
 from .rig import ROS2_CONTROL, Rig, remote_port
 
@@ -37,9 +39,11 @@ def _inject(emulator: EmulatedPlant, line: str) -> str:
             emulator.freeze(words[1])
         elif words == ["silence"]:
             emulator.silence()
+        elif words[0] == "bus" and len(words) == 2 and words[1] in BUS_FAULTS:
+            emulator.bus_error(words[1])
         else:
             return f"unknown fault {line.strip()!r}: fault hub|winch [code], freeze " \
-                   f"{'|'.join(ENCODERS)}, silence"
+                   f"{'|'.join(ENCODERS)}, silence, bus {'|'.join(BUS_FAULTS)}"
     except (KeyError, ValueError) as exc:
         return f"{line.strip()!r}: {exc}"
     return ""

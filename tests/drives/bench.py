@@ -107,3 +107,23 @@ def assert_a_frozen_encoder_of_a_moving_axis_is_found(emulator, backend) -> None
         found = found or monitor.check(backend.cycle(), backend.status())
         backend.command(0.0, 0.05)
     assert found.startswith("winch encoder frozen")
+
+
+def assert_the_controllers_error_frames_are_read(emulator, backend) -> None:
+    """The host's CAN controller's error frames, as socketcan delivers them: its state
+    and error counters read; bus off is a problem (the drives must stop), a restart
+    ends it."""
+    activate(backend)
+    errors = backend.bus_errors
+    assert errors.values() == {"bus_state": "error active", "bus_error_frames": 0,
+                               "bus_tx_error_counter": 0, "bus_rx_error_counter": 0}
+    emulator.bus_error("passive")
+    wait_for(lambda: errors.state == "error passive", 1.0, "the error-passive frame")
+    assert errors.tx_errors == 128 and errors.problem() == ""
+    emulator.bus_error("off")
+    wait_for(lambda: errors.state == "bus off", 1.0, "the bus-off frame")
+    assert errors.problem() == "CAN bus off: the host's CAN controller sends nothing"
+    emulator.bus_error("restarted")
+    wait_for(lambda: errors.state == "error active", 1.0, "the restart frame")
+    assert errors.problem() == "" and errors.frames == 3 and errors.tx_errors == 0
+    cycle(backend, 0.1)  # the drives' own frames go on as before

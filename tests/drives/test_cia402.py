@@ -18,7 +18,8 @@ from sling_ros.drives.rig import load_rig, rig_from_dict
 from sling_ros.drives.scaling import Scaling, to_int32, unwrap
 from tests.conftest import CONFIG
 from tests.drives.bench import (LAB, SETUP, activate,
-                                assert_a_frozen_encoder_of_a_moving_axis_is_found, changed, cycle,
+                                assert_a_frozen_encoder_of_a_moving_axis_is_found,
+                                assert_the_controllers_error_frames_are_read, changed, cycle,
                                 on_bench, rig_on, wait_for)
 
 RIG = CONFIG / "drives" / "cia402_emulated.yaml"
@@ -190,6 +191,10 @@ def test_bus_silence_is_missing_feedback_and_the_drives_stop(bench):
 
 def test_a_frozen_encoder_of_a_moving_axis_is_found(bench):
     assert_a_frozen_encoder_of_a_moving_axis_is_found(*bench)
+
+
+def test_the_controllers_error_frames_are_read(bench):
+    assert_the_controllers_error_frames_are_read(*bench)
 
 
 def test_scaling_round_trips_and_int32_wraps():

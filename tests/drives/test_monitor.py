@@ -1,9 +1,11 @@
 """The drive node's feedback checks on samples made here: missed cycles count
-toward a lost drive, never toward a frozen encoder."""
+toward a lost drive, never toward a frozen encoder; the bus's error frames read."""
 from __future__ import annotations
 
+import can
+
 from sling_ros.core.dynamics import SlingState
-from sling_ros.drives.drive import RigSample
+from sling_ros.drives.drive import BusErrors, RigSample
 from sling_ros.drives.monitor import FROZEN_CYCLES, FeedbackMonitor
 from sling_ros.drives.rig import HUB, load_rig
 from tests.conftest import CONFIG
@@ -43,3 +45,31 @@ def test_an_encoder_whose_fresh_position_stays_put_while_it_moves_is_frozen():
     problems = [monitor.check(sample(0), {}) for _ in range(FROZEN_CYCLES + 1)]
     assert problems[-1].startswith("hub encoder frozen: position unchanged for 5 cycles")
     assert not monitor.measurable
+
+
+def test_error_frames_are_read_as_linux_can_error_h_lays_them_out():
+    """Frames written from the kernel's layout (not by error_frame): the class in
+    the id, the controller's problem in data[1], TX and RX counters in data[6:8]."""
+    errors = BusErrors()
+    errors(can.Message(arbitration_id=0x123, data=bytes(8)))  # not an error frame
+    assert errors.frames == 0
+    # CAN_ERR_CRTL | CAN_ERR_CNT, CAN_ERR_CRTL_TX_WARNING, TX 97, RX 3
+    errors(can.Message(arbitration_id=0x204, is_error_frame=True, is_extended_id=False,
+                       data=bytes([0, 0x08, 0, 0, 0, 0, 97, 3])))
+    assert (errors.state, errors.tx_errors, errors.rx_errors) == ("error warning", 97, 3)
+    # CAN_ERR_CRTL | CAN_ERR_CNT, CAN_ERR_CRTL_RX_PASSIVE, TX 12, RX 130
+    errors(can.Message(arbitration_id=0x204, is_error_frame=True, is_extended_id=False,
+                       data=bytes([0, 0x10, 0, 0, 0, 0, 12, 130])))
+    assert (errors.state, errors.tx_errors, errors.rx_errors) == ("error passive", 12, 130)
+    # CAN_ERR_PROT alone (a bit error): counted, the state and the counters kept
+    errors(can.Message(arbitration_id=0x08, is_error_frame=True, is_extended_id=False,
+                       data=bytes([0, 0, 0x04, 0, 0, 0, 0, 0])))
+    assert (errors.frames, errors.state, errors.rx_errors) == (3, "error passive", 130)
+    assert errors.problem() == ""
+    errors(can.Message(arbitration_id=0x40, is_error_frame=True, is_extended_id=False,
+                       data=bytes(8)))  # CAN_ERR_BUSOFF
+    assert errors.state == "bus off" and errors.problem().startswith("CAN bus off")
+    # CAN_ERR_RESTARTED | CAN_ERR_CRTL, CAN_ERR_CRTL_ACTIVE: back to error active
+    errors(can.Message(arbitration_id=0x104, is_error_frame=True, is_extended_id=False,
+                       data=bytes([0, 0x40, 0, 0, 0, 0, 0, 0])))
+    assert errors.state == "error active" and errors.problem() == ""

@@ -18,6 +18,7 @@ from sling_ros.drives.rig import rig_from_dict
 from tests.conftest import CONFIG
 from tests.drives.bench import (LAB, SETUP, activate,
                                 assert_a_frozen_encoder_of_a_moving_axis_is_found,
+                                assert_the_controllers_error_frames_are_read,
                                 assert_quick_stop_ramps_the_hub_and_holds_the_winch, changed, cycle,
                                 on_bench, rig_on, wait_for)
 
@@ -156,6 +157,10 @@ def test_bus_silence_is_missing_feedback_and_the_watchdog_stops_the_axes(bench):
 
 def test_a_frozen_encoder_of_a_moving_axis_is_found(bench):
     assert_a_frozen_encoder_of_a_moving_axis_is_found(*bench)
+
+
+def test_the_controllers_error_frames_are_read(bench):
+    assert_the_controllers_error_frames_are_read(*bench)
 
 
 def test_axis_errors_are_named_bit_by_bit():

@@ -79,6 +79,7 @@ def wait_moving(emulator: Emulator, timeout: float = 60.0) -> None:
     ("cia402", "fault hub 0x2310", "drives: hub drive in FAULT, EMCY 0x2310"),  # measured on: tripped
     ("cia402", "freeze winch", "drives: winch encoder frozen"),  # no state to trust: the plant lost
     ("odrive", "fault hub 0x20", "drives: hub drive in IDLE, axis error 0x00000020 DRV_FAULT"),
+    ("odrive", "bus off", "drives: CAN bus off: the host's CAN controller sends nothing"),
 ])
 def test_a_drive_fault_trips_and_the_drives_stop_the_sling(real_bus_rig, tmp_path, fault, reason):
     rig, emulator = real_bus_rig
