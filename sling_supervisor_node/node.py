@@ -66,6 +66,7 @@ class SupervisorNode(Node):
         self.controller_phase = WAITING
         self.disagree_since: float | None = None
         self.events: list[dict] = []
+        self.drives_error: str | None = None  # the drive node's ERROR before the start
         self.violations: list[str] = []  # what keeps a mission that ends from being complete
         self.mode = MODE_RUN
         self.ever_held = False  # the prediction is tracked only until the first hold
@@ -188,6 +189,8 @@ class SupervisorNode(Node):
             self.new_states += 1
         for ready in self.start.add(sample):
             self.take(ready)
+        if self.start.started and self.drives_error and self.protection.tripped_at is None:
+            self.trip(f"drives, before the start: {self.drives_error}")
         self.check_publishers()
         self.check_liveness(wall)
 
@@ -203,12 +206,18 @@ class SupervisorNode(Node):
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         """The drive node's ERROR (a drive fault, a lost drive, a frozen encoder) trips:
-        the drives have quick-stopped by then."""
-        if self.summary_sent or not self.start.started or self.protection.tripped_at is not None:
+        the drives have quick-stopped by then. One before the start trips the mission
+        as it starts (unless the drive node reports otherwise by then)."""
+        if self.summary_sent or self.protection.tripped_at is not None:
             return
         for status in msg.status:
-            if status.name == DRIVE.name and status.level == DiagnosticStatus.ERROR:
-                self.trip(f"drives: {status.message}")
+            if status.name != DRIVE.name:
+                continue
+            error = status.message if status.level == DiagnosticStatus.ERROR else None
+            if not self.start.started:
+                self.drives_error = error
+            elif error:
+                self.trip(f"drives: {error}")
                 return
 
     def check_liveness(self, wall: float) -> None:

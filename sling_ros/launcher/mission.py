@@ -312,6 +312,8 @@ def _start(watcher: GraphWatcher, procs, ours: set[str], opts: RunOptions) -> st
         if time.monotonic() > deadline:
             return (f"the graph did not come up on ROS domain {watcher.domain} within "
                     f"{opts.startup_timeout:g} s; missing: {', '.join(missing)}")
+    if watcher.drives_error:  # (one reported later trips the mission as it starts)
+        return f"the drives stopped before the start: {watcher.drives_error}"
     unanswered = False
     while True:  # the controller may not have discovered the plant yet: it says so
         accepted, message = watcher.start_mission()

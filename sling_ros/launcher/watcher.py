@@ -11,7 +11,7 @@ import time
 from collections import deque
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -108,6 +108,12 @@ class GraphWatcher:
 
     def states_since(self, wall: float) -> list[SlingState]:
         return [s for arrived, s in self.states if arrived >= wall]
+
+    @property
+    def drives_error(self) -> str | None:
+        """The drive node's ERROR in its last report (hil), or None."""
+        error = int.from_bytes(DiagnosticStatus.ERROR, "little")
+        return self.drives["message"] if self.drives.get("level") == error else None
 
     @property
     def finished(self) -> bool:

@@ -440,6 +440,37 @@ def test_drivers_that_stop_after_a_silent_controller_tripped_are_lost(ros):
         for n in (drivers, ctrl, sup, op):
             n.destroy_node()
 
+def test_drives_stopped_before_the_start_trip_the_mission_as_it_starts(ros):
+    """The drive node's ERROR before the start (the drives stopped, their state no
+    longer the mission's initial one) trips the mission at its first state, named."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from sling_ros.core.phases import prepare
+    ms = mission("lab_tabletop")
+    params = launcher_params(ms, "drivers", specs=[s for s in NODES
+                                                   if s.name not in ("sling_sim", "sling_recorder")])
+    ros(params)
+    drivers, ctrl, sup, op = StreamingDrivers(ms), ControlNode(), SupervisorNode(), Operator()
+    diagnostics = op.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
+    ex = SingleThreadedExecutor()
+    for n in (drivers, ctrl, sup, op):
+        ex.add_node(n)
+    try:
+        spin_until(ex, lambda: op.triggers[names.START].service_is_ready()
+                   and sup.start.waiting > 5)
+        diagnostics.publish(DiagnosticArray(status=[DiagnosticStatus(
+            name=DRIVE.name, level=DiagnosticStatus.ERROR, message="hub drive: no heartbeat")]))
+        spin_until(ex, lambda: sup.drives_error is not None)
+        assert sup.protection.tripped_at is None  # nothing to trip before the start
+        assert op.call(ex, names.START).success
+        spin_until(ex, lambda: sup.protection.tripped_at is not None)
+    finally:
+        for n in (drivers, ctrl, sup, op):
+            n.destroy_node()
+    trips = [e for e in sup.events if e["event"].startswith("trip")]
+    assert trips[0]["event"] == "trip: drives, before the start: hub drive: no heartbeat"
+    t0 = prepare(ms).initial.time  # at the first states the mission takes
+    assert t0 <= trips[0]["t_s"] <= t0 + ms.control_period + 1e-9
+
 # A node declaring the parameters as the loop's nodes do; whether ros.runner puts it
 # under SCHED_FIFO (in a process of its own: never pytest's threads).
 PRIORITISED = """
