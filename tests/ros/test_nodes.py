@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -408,23 +409,34 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
     assert len(samples) >= sup.measured.samples
 
 
-def test_drivers_that_stop_after_a_silent_controller_tripped_are_lost(ros):
-    """Outside lockstep a plant with no new state is lost even while its last state
-    is unanswered: the controller went silent (a trip), then the drivers stopped,
-    and the trip's hold would wait on a plant that is gone."""
-    from sling_ros.nodes import SIM
-    params = launcher_params(mission("lab_tabletop"), "drivers",
-                             specs=[s for s in NODES if s.name not in (SIM.name, "sling_recorder")])
-    params.nodes["sling_supervisor"]["stale_timeout"] = 0.5
+@contextmanager
+def on_streaming_drivers(ros, ms, **supervisor_params):
+    """(drivers, controller, supervisor, operator, executor) of a drivers-mode graph
+    on StreamingDrivers, their states streaming, the mission not yet started."""
+    params = launcher_params(ms, "drivers", specs=[s for s in NODES
+                                                   if s.name not in ("sling_sim", "sling_recorder")])
+    params.nodes["sling_supervisor"].update(supervisor_params)
     ros(params)
-    drivers, ctrl, sup, op = StreamingDrivers(mission("lab_tabletop")), ControlNode(), \
-        SupervisorNode(), Operator()
+    nodes = drivers, ctrl, sup, op = StreamingDrivers(ms), ControlNode(), SupervisorNode(), \
+        Operator()
     ex = SingleThreadedExecutor()
-    for n in (drivers, ctrl, sup, op):
+    for n in nodes:
         ex.add_node(n)
     try:
         spin_until(ex, lambda: op.triggers[names.START].service_is_ready()
                    and sup.start.waiting > 5)
+        yield (*nodes, ex)
+    finally:
+        for n in nodes:
+            n.destroy_node()
+
+
+def test_drivers_that_stop_after_a_silent_controller_tripped_are_lost(ros):
+    """Outside lockstep a plant with no new state is lost even while its last state
+    is unanswered: the controller went silent (a trip), then the drivers stopped,
+    and the trip's hold would wait on a plant that is gone."""
+    with on_streaming_drivers(ros, mission("lab_tabletop"), stale_timeout=0.5) as (
+            drivers, ctrl, sup, op, ex):
         assert op.call(ex, names.START).success
         spin_until(ex, lambda: len(drivers.commands) > 20)
         ex.remove_node(ctrl)  # the controller falls silent, the drivers go on
@@ -436,9 +448,7 @@ def test_drivers_that_stop_after_a_silent_controller_tripped_are_lost(ros):
         spin_until(ex, lambda: sup.summary_sent, timeout=5.0)
         assert sup.lost.startswith("plant silent: no new state for ")
         assert time.monotonic() - stopped < 0.5 + 1.0  # stale_timeout, and the spin's slack
-    finally:
-        for n in (drivers, ctrl, sup, op):
-            n.destroy_node()
+
 
 def test_drives_stopped_before_the_start_trip_the_mission_as_it_starts(ros):
     """The drive node's ERROR before the start (the drives stopped, their state no
@@ -446,30 +456,19 @@ def test_drives_stopped_before_the_start_trip_the_mission_as_it_starts(ros):
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from sling_ros.core.phases import prepare
     ms = mission("lab_tabletop")
-    params = launcher_params(ms, "drivers", specs=[s for s in NODES
-                                                   if s.name not in ("sling_sim", "sling_recorder")])
-    ros(params)
-    drivers, ctrl, sup, op = StreamingDrivers(ms), ControlNode(), SupervisorNode(), Operator()
-    diagnostics = op.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
-    ex = SingleThreadedExecutor()
-    for n in (drivers, ctrl, sup, op):
-        ex.add_node(n)
-    try:
-        spin_until(ex, lambda: op.triggers[names.START].service_is_ready()
-                   and sup.start.waiting > 5)
+    with on_streaming_drivers(ros, ms) as (drivers, ctrl, sup, op, ex):
+        diagnostics = op.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
         diagnostics.publish(DiagnosticArray(status=[DiagnosticStatus(
             name=DRIVE.name, level=DiagnosticStatus.ERROR, message="hub drive: no heartbeat")]))
         spin_until(ex, lambda: sup.drives_error is not None)
         assert sup.protection.tripped_at is None  # nothing to trip before the start
         assert op.call(ex, names.START).success
         spin_until(ex, lambda: sup.protection.tripped_at is not None)
-    finally:
-        for n in (drivers, ctrl, sup, op):
-            n.destroy_node()
     trips = [e for e in sup.events if e["event"].startswith("trip")]
     assert trips[0]["event"] == "trip: drives, before the start: hub drive: no heartbeat"
     t0 = prepare(ms).initial.time  # at the first states the mission takes
     assert t0 <= trips[0]["t_s"] <= t0 + ms.control_period + 1e-9
+
 
 # A node declaring the parameters as the loop's nodes do; whether ros.runner puts it
 # under SCHED_FIFO (in a process of its own: never pytest's threads).
