@@ -189,8 +189,9 @@ class SupervisorNode(Node):
             self.new_states += 1
         for ready in self.start.add(sample):
             self.take(ready)
-        if self.start.started and self.drives_error and self.protection.tripped_at is None:
-            self.trip(f"drives, before the start: {self.drives_error}")
+        if self.start.started and self.drives_error:
+            error, self.drives_error = self.drives_error, None  # once: a reset clears it
+            self.trip(f"drives, before the start: {error}")
         self.check_publishers()
         self.check_liveness(wall)
 
