@@ -28,7 +28,7 @@ from rclpy.subscription import Subscription
 
 from ..core.errors import SlingError
 from ..core.vocabulary import LOCKSTEP
-from ..nodes import REALTIME_PRIORITY
+from ..nodes import REALTIME_PRIORITY, RUN_MODE
 from ..scheduling import realtime
 
 EXIT_BAD_CONFIG = 2
@@ -119,12 +119,13 @@ def run_node(make: Callable[[], Node], args: list[str] | None = None) -> int:
 
 
 def prioritise(node: Node) -> None:
-    """A node that declares REALTIME_PRIORITY and keeps wall time (no `mode`
+    """A node that declares REALTIME_PRIORITY and keeps wall time (no RUN_MODE
     parameter, or one other than lockstep) puts its process under SCHED_FIFO."""
     if not node.has_parameter(REALTIME_PRIORITY.name):
         return
     priority = int(node.get_parameter(REALTIME_PRIORITY.name).value)
-    lockstep = node.has_parameter("mode") and node.get_parameter("mode").value == LOCKSTEP
+    lockstep = (node.has_parameter(RUN_MODE.name)
+                and node.get_parameter(RUN_MODE.name).value == LOCKSTEP)
     if priority and not lockstep:
         refused = realtime(priority)
         if refused:

@@ -21,7 +21,7 @@ from sensor_msgs.msg import JointState
 from sling_ros.launcher.processes import graph_params as launcher_params, ros_domain
 from sling_ros.core.config import SCHEMA
 from sling_ros.core.errors import ConfigError
-from sling_ros.nodes import CONTROLLER, DRIVE, NODES
+from sling_ros.nodes import CONTROLLER, DRIVE, NODES, RECORDER, SIM, SUPERVISOR
 from sling_ros.ros import convert, names, qos
 from sling_recorder_node.node import RecorderNode
 from sling_supervisor_node.node import SupervisorNode
@@ -377,7 +377,6 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
     report begin with the state the controller's first command answers."""
     from sling_ros.cli.report import mission_samples
     from sling_ros.core.phases import prepare
-    from sling_ros.nodes import SIM
     ms = mission("lab_tabletop")
     params = launcher_params(ms, "drivers", bag=tmp_path / "bag",
                              specs=[s for s in NODES if s is not SIM])
@@ -413,9 +412,8 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
 def on_streaming_drivers(ros, ms, **supervisor_params):
     """(drivers, controller, supervisor, operator, executor) of a drivers-mode graph
     on StreamingDrivers, their states streaming, the mission not yet started."""
-    params = launcher_params(ms, "drivers", specs=[s for s in NODES
-                                                   if s.name not in ("sling_sim", "sling_recorder")])
-    params.nodes["sling_supervisor"].update(supervisor_params)
+    params = launcher_params(ms, "drivers", specs=[s for s in NODES if s not in (SIM, RECORDER)])
+    params.nodes[SUPERVISOR.name].update(supervisor_params)
     ros(params)
     nodes = drivers, ctrl, sup, op = StreamingDrivers(ms), ControlNode(), SupervisorNode(), \
         Operator()
