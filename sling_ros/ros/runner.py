@@ -47,11 +47,13 @@ class HotPathExecutor(SingleThreadedExecutor):
     timers, QoS event handlers: some twenty) for each message it delivers, and
     that was a third of the lockstep's step. This one waits on the node's `hot`
     subscriptions alone, with a wait set built once, taking what each holds in
-    order, and hands the rest (timers, services) to the full executor, one at least
-    every HOUSEKEEPING s, which is also how soon it sees that it should stop.
+    order, and hands the rest (timers, services) to the full executor, one turn every
+    HOUSEKEEPING s, which is also how soon it sees that it should stop. A turn costs
+    ~0.8 ms of CPU (measured in a lockstep run): at 10 ms apart that was 8 % of the
+    nodes' CPU and the lockstep ran 18 % slower than at 50 ms (median of 8 runs).
     """
 
-    HOUSEKEEPING = 0.01  # s wall
+    HOUSEKEEPING = SPIN_SLICE  # s wall: services and timers answered within it
 
     def __init__(self, hot: tuple[Subscription, ...], *, context=None):
         super().__init__(context=context)
