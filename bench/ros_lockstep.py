@@ -24,8 +24,9 @@ import json
 import os
 import statistics
 import subprocess
-import tempfile
 import sys
+import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -75,8 +76,13 @@ def pingpong(domain: int, n: int, warmup: int = 300, timeout: float = 60.0) -> f
     got = []
     node.create_subscription(JointState, names.COMMAND, got.append, qos.STREAM)
     state = Measurement(SlingState(0.0, 0.05, 1.0, 0.0, 100.0, 12.5), 1e5, 5e4, 5e3, 1e8, 1e8, 0.0)
+    # spin_once() without a timeout (a timeout costs a timer per call) is bounded by a
+    # guard condition that a wall-clock timer thread triggers at the deadline
+    wake = node.create_guard_condition(lambda: None)
+    alarm = threading.Timer(timeout, wake.trigger)
     try:
         deadline = time.monotonic() + timeout
+        alarm.start()
         while pub.get_subscription_count() < 1 or node.count_publishers(names.COMMAND) < 1:
             rclpy.spin_once(node, timeout_sec=0.05)
             if time.monotonic() > deadline:
@@ -86,12 +92,17 @@ def pingpong(domain: int, n: int, warmup: int = 300, timeout: float = 60.0) -> f
                 t0 = time.perf_counter()
             got.clear()
             pub.publish(convert.state_message(float(k), state))
-            while not got:  # spin_once() without a timeout: a timeout costs a timer per call
-                rclpy.spin_once(node)
+            while not got:
+                # the echo's writer may match this reader after answering the first states
+                # (volatile: that answer is lost): the warm-up offers its state again
+                rclpy.spin_once(node, timeout_sec=0.2) if k < warmup else rclpy.spin_once(node)
+                if not got and k < warmup:
+                    pub.publish(convert.state_message(float(k), state))
                 if time.monotonic() > deadline:
-                    raise RuntimeError(f"no echo for round trip {k}")
+                    raise RuntimeError(f"no echo for round trip {k} within {timeout:g} s")
         return n / (time.perf_counter() - t0)
     finally:
+        alarm.cancel()
         node.destroy_node()
         rclpy.try_shutdown()
         stop_nodes([("echo", proc)])  # SIGINT, then SIGKILL after a grace
