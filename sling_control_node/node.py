@@ -59,7 +59,7 @@ class ControlNode(Node):
         self.phase_pub = self.create_publisher(String, names.PHASE, qos.LATCHED)
         # The mode before the state (a hold applies to the state that came with it), both
         # on the hot path (ros.runner): answering the state is the lockstep's critical path.
-        self.hot_subscriptions = (
+        self.hot_path = (
             self.create_subscription(String, names.SUPERVISOR_MODE, self.on_mode, qos.LATCHED),
             self.create_subscription(JointState, names.STATE, self.on_state, qos.loop_input(mode)))
         self.create_service(Trigger, names.START, self.on_start)

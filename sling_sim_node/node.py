@@ -75,14 +75,18 @@ class SimNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
         commands = self.create_subscription(JointState, names.COMMAND, self.on_command,
                                             qos.loop_input(self.mode))
-        if self.mode != REALTIME:  # lockstep: each command is the critical path (ros.runner)
-            self.hot_subscriptions = (commands,)
         self.commanders = PublisherGuard(self, names.COMMAND, {CONTROLLER.name})
         self.foreign = 0  # commands refused while a foreign node published commands
         self.last_publish = 0.0
         self.wall0: float | None = None  # realtime: when the pacing timer started
         self.wall_period = self.dt / self.rtf
         self.jitter = LatencyHistogram()  # realtime: how late each tick came after its boundary
+        # realtime: the period boundaries start with the first command (on_command)
+        self.pacer = self.create_timer(self.wall_period, self.pace,
+                                       clock=RosClock(clock_type=ClockType.STEADY_TIME))
+        self.pacer.cancel()
+        # the loop's critical path (ros.runner): each command, and in realtime each tick
+        self.hot_path = (commands, self.pacer)
         self.create_timer(RESEND_PERIOD, self.resend)
         self.create_timer(1.0, self.report)
         self.publish()
@@ -139,8 +143,7 @@ class SimNode(Node):
                 self.last_command_wall = time.monotonic()
                 if self.wall0 is None:  # the first command: period boundaries from now on
                     self.wall0 = self.last_command_wall
-                    self.create_timer(self.wall_period, self.pace,
-                                      clock=RosClock(clock_type=ClockType.STEADY_TIME))
+                    self.pacer.reset()
                 if self.holding:  # commands again: the hold is over
                     self.holding = False
                     self.safe_hold.release()
@@ -160,7 +163,9 @@ class SimNode(Node):
         """A period boundary has passed: advance the plant to it and publish the state."""
         now = time.monotonic()
         due = int((now - self.wall0) / self.wall_period)
-        self.jitter.add(now - self.wall0 - due * self.wall_period)
+        if due > self.k:  # how late the oldest boundary not yet published is (a tick more
+            # than a period late publishes several states at once)
+            self.jitter.add(now - self.wall0 - (self.k + 1) * self.wall_period)
         if now - self.last_command_wall > self.command_timeout and not self.holding:
             self.holding = True
             self.watchdog_events += 1

@@ -25,6 +25,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 
 from ..core.errors import SlingError
 from ..core.vocabulary import LOCKSTEP
@@ -41,39 +42,51 @@ DUMP_STACKS = signal.SIGUSR1  # `sling run` sends it to a node that ignored SIGI
 
 
 class HotPathExecutor(SingleThreadedExecutor):
-    """A single-threaded executor for a node on the lockstep's critical path.
+    """A single-threaded executor for a node on the loop's critical path.
 
     rclpy's executor rebuilds its wait set from every entity of the node (services,
-    timers, QoS event handlers: some twenty) for each message it delivers, and
-    that was a third of the lockstep's step. This one waits on the node's `hot`
-    subscriptions alone, with a wait set built once, taking what each holds in
-    order, and hands the rest (timers, services) to the full executor, one turn every
-    HOUSEKEEPING s, which is also how soon it sees that it should stop. A turn costs
-    ~0.8 ms of CPU (measured in a lockstep run): at 10 ms apart that was 8 % of the
-    nodes' CPU and the lockstep ran 18 % slower than at 50 ms (median of 8 runs).
+    timers, QoS event handlers: some twenty) for each callback it runs, and that was
+    a third of the lockstep's step. This one waits on the node's `hot_path` alone
+    (its stream subscriptions; the simulator's pacing timer), with a wait set built
+    once, serving each as soon as it is ready: a due timer first, then every sample
+    waiting, in order. The rest (services, other timers) it hands to the full
+    executor, one turn every HOUSEKEEPING s, which is also how soon it sees that it
+    should stop. A turn costs ~0.8 ms of CPU (measured in a lockstep run): at 10 ms
+    apart that was 8 % of the nodes' CPU and the lockstep ran 18 % slower than at
+    50 ms (median of 8 runs).
     """
 
     HOUSEKEEPING = SPIN_SLICE  # s wall: services and timers answered within it
 
-    def __init__(self, hot: tuple[Subscription, ...], *, context=None):
+    def __init__(self, hot: tuple[Subscription | Timer, ...], *, context=None):
         super().__init__(context=context)
         self.hot = tuple(hot)
+        self.subscriptions = tuple(e for e in hot if isinstance(e, Subscription))
+        self.timers = tuple(e for e in hot if isinstance(e, Timer))
 
     def spin_until(self, stop: Callable[[], bool]) -> None:
         period = round(self.HOUSEKEEPING * 1e9)
         with ExitStack() as handles:
             for entity in (self._context, *self.hot):
                 handles.enter_context(entity.handle)
-            wait_set = _rclpy.WaitSet(len(self.hot), 0, 0, 0, 0, 0, self._context.handle)
+            wait_set = _rclpy.WaitSet(len(self.subscriptions), 0, len(self.timers), 0, 0, 0,
+                                      self._context.handle)
             next_housekeeping = time.monotonic()
             while not stop() and self._context.ok() and not self._is_shutdown:
                 wait_set.clear_entities()
-                for sub in self.hot:
+                for sub in self.subscriptions:
                     wait_set.add_subscription(sub.handle)
+                for timer in self.timers:  # a cancelled one never wakes the wait
+                    wait_set.add_timer(timer.handle)
                 wait_set.wait(period)
-                for sub in self.hot:
+                for timer in self.timers:
+                    if timer.handle.is_timer_ready():
+                        timer.handle.call_timer()
+                        timer.callback()
+                for sub in self.subscriptions:
+                    with_info = sub._callback_type is Subscription.CallbackType.WithMessageInfo
                     while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
-                        sub.callback(taken[0])
+                        sub.callback(*taken) if with_info else sub.callback(taken[0])
                 if time.monotonic() >= next_housekeeping:
                     self.spin_once(timeout_sec=0.0)
                     next_housekeeping = time.monotonic() + self.HOUSEKEEPING
@@ -91,8 +104,8 @@ def spin_until(executor: SingleThreadedExecutor, stop: Callable[[], bool]) -> No
 
 def run_node(make: Callable[[], Node], args: list[str] | None = None) -> int:
     """Make the node and spin it until SIGINT or SIGTERM (exit 0) or a configuration
-    error (exit 2). A node with `hot_subscriptions` (a tuple) spins on a
-    HotPathExecutor; one with `before_exit(executor, deadline)` finishes there."""
+    error (exit 2). A node with `hot_path` (a tuple of subscriptions and timers) spins
+    on a HotPathExecutor; one with `before_exit(executor, deadline)` finishes there."""
     faulthandler.register(DUMP_STACKS, all_threads=True)  # every thread's stack to stderr
     stopping = threading.Event()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -102,7 +115,7 @@ def run_node(make: Callable[[], Node], args: list[str] | None = None) -> int:
     try:
         node = make()
         prioritise(node)
-        hot = getattr(node, "hot_subscriptions", ())
+        hot = getattr(node, "hot_path", ())
         executor = HotPathExecutor(hot) if hot else SingleThreadedExecutor()
         executor.add_node(node)
         spin_until(executor, stopping.is_set)

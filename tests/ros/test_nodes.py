@@ -494,3 +494,39 @@ def test_only_a_node_that_keeps_wall_time_goes_under_sched_fifo(ros):
     assert out.stdout.splitlines() == [f"lockstep [{os.SCHED_OTHER}]",  # runs flat out
                                        f"realtime [{os.SCHED_OTHER}]",  # priority 0: off
                                        f"None [{os.SCHED_FIFO}]"]  # every thread, DDS's too
+
+
+def test_the_hot_path_serves_its_timer_once_reset_and_gives_message_info(ros):
+    """The HotPathExecutor serves a hot timer (cancelled until reset, as the
+    simulator's pacer waits for the first command) and a subscription that asks for
+    its message info, whose receive stamp `convert.received_at` puts on the monotonic
+    clock."""
+    from std_msgs.msg import String
+
+    from sling_ros.ros.runner import HotPathExecutor
+    ros(graph_params())
+    node = Node("hot_path_probe")
+    ticks, infos = [], []
+    timer = node.create_timer(0.01, lambda: ticks.append(time.monotonic()))
+    timer.cancel()
+    pub = node.create_publisher(String, "/hot_path_probe", qos.STREAM)
+    sub = node.create_subscription(String, "/hot_path_probe",
+                                   lambda msg, info: infos.append((info, time.monotonic())),
+                                   qos.STREAM)
+    executor = HotPathExecutor((sub, timer))
+    executor.add_node(node)
+    try:
+        deadline = time.monotonic() + 0.3
+        executor.spin_until(lambda: time.monotonic() > deadline)
+        assert ticks == []  # cancelled: never woke the wait
+        timer.reset()
+        pub.publish(String(data="x"))
+        deadline = time.monotonic() + 10.0
+        executor.spin_until(lambda: (len(ticks) >= 5 and infos) or time.monotonic() > deadline)
+        assert len(ticks) >= 5 and len(infos) == 1
+        info, taken_at = infos[0]
+        received = convert.received_at(info)
+        assert taken_at - 1.0 < received <= time.monotonic()
+    finally:
+        executor.shutdown()
+        node.destroy_node()
