@@ -85,7 +85,7 @@ class SupervisorNode(Node):
         # Commands before states (the first command starts the mission's account,
         # whichever states came with it), both on the hot path (ros.runner): every
         # sample of the streams is read, none waits for a full executor turn.
-        self.hot_subscriptions = (
+        self.hot_path = (
             self.create_subscription(JointState, names.COMMAND, self.on_command,
                                      qos.stream(opts["mode"])),
             self.create_subscription(JointState, names.STATE, self.on_state,
@@ -165,9 +165,11 @@ class SupervisorNode(Node):
     def on_phase(self, msg: String) -> None:
         self.controller_phase = msg.data
 
-    def on_command(self, msg: JointState) -> None:
+    # The loop is timed from when the middleware received each message (its rmw receive
+    # stamp), not from when this node took it: the loop's latency, not this node's.
+    def on_command(self, msg: JointState, info: dict) -> None:
         stamp = convert.stamp_ns(msg.header.stamp)
-        self.timing.command(stamp, time.monotonic())
+        self.timing.command(stamp, convert.received_at(info))
         plant = self.stream_guards[0]
         if plant.expected is None:  # drivers mode: the plant is who publishes states now
             plant.expect_current()  # (again, until discovery has named it)
@@ -176,7 +178,7 @@ class SupervisorNode(Node):
                 self.take(sample)
         self.check_publishers()
 
-    def on_state(self, msg: JointState) -> None:
+    def on_state(self, msg: JointState, info: dict) -> None:
         try:
             sample = convert.state_from_message(msg)
         except convert.MessageError as exc:
@@ -184,7 +186,7 @@ class SupervisorNode(Node):
             self.get_logger().error(f"state ignored: {exc}", throttle_duration_sec=1.0)
             return
         wall = time.monotonic()
-        if not self.start.started or self.timing.state(sample.stamp_ns, wall):
+        if not self.start.started or self.timing.state(sample.stamp_ns, convert.received_at(info)):
             self.last_new_state_wall = wall  # before the start, a driver's stream is news
             self.new_states += 1
         for ready in self.start.add(sample):
@@ -359,7 +361,7 @@ class SupervisorNode(Node):
             **stream,
             # what it has matched: `sling run` starts the mission only once both are in
             **{names.matched_publishers_key(sub.topic_name): sub.get_publisher_count()
-               for sub in self.hot_subscriptions}})]
+               for sub in self.hot_path}})]
         self.diag_pub.publish(array)
 
 

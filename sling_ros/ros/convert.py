@@ -10,6 +10,7 @@ the reel velocity."""
 from __future__ import annotations
 
 import math
+import time
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -33,6 +34,14 @@ def stamp(t: float) -> Time:
 
 def stamp_ns(msg_stamp: Time) -> int:
     return msg_stamp.sec * 1_000_000_000 + msg_stamp.nanosec
+
+
+def received_at(info: dict) -> float:
+    """When the middleware received a message, on time.monotonic()'s clock: its
+    receive stamp (rmw message info, the system clock in ns) moved back by how long
+    ago that was. A reader's own delay in taking the message is then not counted as
+    the sender's."""
+    return time.monotonic() - max(0.0, (time.time_ns() - info["received_timestamp"]) / 1e9)
 
 
 def state_message(t: float, m: Measurement) -> JointState:
