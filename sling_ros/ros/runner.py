@@ -45,18 +45,17 @@ class HotPathExecutor(SingleThreadedExecutor):
     """A single-threaded executor for a node on the loop's critical path.
 
     rclpy's executor rebuilds its wait set from every entity of the node (services,
-    timers, QoS event handlers: some twenty) for each callback it runs, and that was
-    a third of the lockstep's step. This one waits on the node's `hot_path` alone
-    (its stream subscriptions; the simulator's pacing timer), with a wait set built
-    once, serving each as soon as it is ready: a due timer first, then every sample
-    waiting, in order. The rest (services, other timers) it hands to the full
-    executor, one turn every HOUSEKEEPING s, which is also how soon it sees that it
-    should stop. A turn costs ~0.8 ms of CPU (measured in a lockstep run): at 10 ms
-    apart that was 8 % of the nodes' CPU and the lockstep ran 18 % slower than at
-    50 ms (median of 8 runs).
+    timers, QoS event handlers: some twenty) for each callback it runs: a turn costs
+    ~0.8 ms of CPU (measured in a lockstep run), a third of the lockstep's step and
+    most of a 1 kHz period. This one serves the node's `hot_path` itself (its stream
+    subscriptions; the simulator's pacing timer) from a wait set built once: a due
+    timer first, then every sample waiting, in order. The same wait set holds the
+    node's other subscriptions, timers and services; when one of them is ready, and
+    at least every FULL_TURN s (QoS events, entities added since), the full
+    executor takes a turn. It looks at `stop` at least every SPIN_SLICE s.
     """
 
-    HOUSEKEEPING = SPIN_SLICE  # s wall: services and timers answered within it
+    FULL_TURN = 1.0  # s wall
 
     def __init__(self, hot: tuple[Subscription | Timer, ...], *, context=None):
         super().__init__(context=context)
@@ -65,20 +64,34 @@ class HotPathExecutor(SingleThreadedExecutor):
         self.timers = tuple(e for e in hot if isinstance(e, Timer))
 
     def spin_until(self, stop: Callable[[], bool]) -> None:
-        period = round(self.HOUSEKEEPING * 1e9)
+        def go_on() -> bool:
+            return not stop() and self._context.ok() and not self._is_shutdown
+        while go_on():
+            self._serve_hot_path(go_on)  # until something else is ready
+            self.spin_once(timeout_sec=0.0)
+
+    def _serve_hot_path(self, go_on: Callable[[], bool]) -> None:
+        nodes = self.get_nodes()
+        subscriptions = [*self.subscriptions, *(s for n in nodes for s in n.subscriptions
+                                                if s not in self.subscriptions)]
+        timers = [*self.timers, *(t for n in nodes for t in n.timers if t not in self.timers)]
+        services = [s for n in nodes for s in n.services]
+        hot = {e.handle.pointer for e in self.hot}
+        end = time.monotonic() + self.FULL_TURN
         with ExitStack() as handles:
-            for entity in (self._context, *self.hot):
+            for entity in (self._context, *subscriptions, *timers, *services):
                 handles.enter_context(entity.handle)
-            wait_set = _rclpy.WaitSet(len(self.subscriptions), 0, len(self.timers), 0, 0, 0,
+            wait_set = _rclpy.WaitSet(len(subscriptions), 0, len(timers), 0, len(services), 0,
                                       self._context.handle)
-            next_housekeeping = time.monotonic()
-            while not stop() and self._context.ok() and not self._is_shutdown:
+            while go_on() and time.monotonic() < end:
                 wait_set.clear_entities()
-                for sub in self.subscriptions:
+                for sub in subscriptions:
                     wait_set.add_subscription(sub.handle)
-                for timer in self.timers:  # a cancelled one never wakes the wait
+                for timer in timers:  # a cancelled one never wakes the wait
                     wait_set.add_timer(timer.handle)
-                wait_set.wait(period)
+                for service in services:
+                    wait_set.add_service(service.handle)
+                wait_set.wait(round(SPIN_SLICE * 1e9))
                 for timer in self.timers:
                     if timer.handle.is_timer_ready():
                         timer.handle.call_timer()
@@ -87,9 +100,10 @@ class HotPathExecutor(SingleThreadedExecutor):
                     with_info = sub._callback_type is Subscription.CallbackType.WithMessageInfo
                     while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
                         sub.callback(*taken) if with_info else sub.callback(taken[0])
-                if time.monotonic() >= next_housekeeping:
-                    self.spin_once(timeout_sec=0.0)
-                    next_housekeeping = time.monotonic() + self.HOUSEKEEPING
+                if (wait_set.get_ready_entities("service")
+                        or set(wait_set.get_ready_entities("subscription")) - hot
+                        or set(wait_set.get_ready_entities("timer")) - hot):
+                    return
 
 
 def spin_until(executor: SingleThreadedExecutor, stop: Callable[[], bool]) -> None:
