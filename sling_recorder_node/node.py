@@ -69,6 +69,12 @@ class RecorderNode(Node):
             lambda raw, t=resolved: self.bag.write(t, self.get_clock().now().nanoseconds, raw),
             profile, raw=True)
 
+    @property
+    def hot_path(self) -> tuple:
+        """Every recorded topic (ros.runner): a full executor turn per message could not
+        keep up with a lockstep run, and the publishers' history filled up."""
+        return tuple(self.recording.values())
+
     def discover(self) -> None:
         """Subscribe to extra topics once a publisher shows their type and QoS."""
         for topic in self.wanted:

@@ -48,8 +48,9 @@ class HotPathExecutor(SingleThreadedExecutor):
     timers, QoS event handlers: some twenty) for each callback it runs: a turn costs
     ~0.8 ms of CPU (measured in a lockstep run), a third of the lockstep's step and
     most of a 1 kHz period. This one serves the node's `hot_path` itself (its stream
-    subscriptions; the simulator's pacing timer) from a wait set built once: a due
-    timer first, then every sample waiting, in order. The same wait set holds the
+    subscriptions; the simulator's pacing timer; every topic the recorder records)
+    from a wait set built once: a due timer first, then every sample waiting, in
+    order. The same wait set holds the
     node's other subscriptions, timers and services; when one of them is ready, and
     at least every FULL_TURN s (QoS events, entities added since), the full
     executor takes a turn. It looks at `stop` at least every SPIN_SLICE s.
@@ -57,11 +58,9 @@ class HotPathExecutor(SingleThreadedExecutor):
 
     FULL_TURN = 1.0  # s wall
 
-    def __init__(self, hot: tuple[Subscription | Timer, ...], *, context=None):
+    def __init__(self, hot: Callable[[], tuple[Subscription | Timer, ...]], *, context=None):
         super().__init__(context=context)
-        self.hot = tuple(hot)
-        self.subscriptions = tuple(e for e in hot if isinstance(e, Subscription))
-        self.timers = tuple(e for e in hot if isinstance(e, Timer))
+        self.hot = hot  # asked again at each full turn: a node may add to its hot path
 
     def spin_until(self, stop: Callable[[], bool]) -> None:
         def go_on() -> bool:
@@ -71,12 +70,15 @@ class HotPathExecutor(SingleThreadedExecutor):
             self.spin_once(timeout_sec=0.0)
 
     def _serve_hot_path(self, go_on: Callable[[], bool]) -> None:
+        entities = self.hot()
+        hot_subscriptions = [e for e in entities if isinstance(e, Subscription)]
+        hot_timers = [e for e in entities if isinstance(e, Timer)]
         nodes = self.get_nodes()
-        subscriptions = [*self.subscriptions, *(s for n in nodes for s in n.subscriptions
-                                                if s not in self.subscriptions)]
-        timers = [*self.timers, *(t for n in nodes for t in n.timers if t not in self.timers)]
+        subscriptions = [*hot_subscriptions, *(s for n in nodes for s in n.subscriptions
+                                               if s not in hot_subscriptions)]
+        timers = [*hot_timers, *(t for n in nodes for t in n.timers if t not in hot_timers)]
         services = [s for n in nodes for s in n.services]
-        hot = {e.handle.pointer for e in self.hot}
+        hot = {e.handle.pointer for e in entities}
         end = time.monotonic() + self.FULL_TURN
         with ExitStack() as handles:
             for entity in (self._context, *subscriptions, *timers, *services):
@@ -92,11 +94,11 @@ class HotPathExecutor(SingleThreadedExecutor):
                 for service in services:
                     wait_set.add_service(service.handle)
                 wait_set.wait(round(SPIN_SLICE * 1e9))
-                for timer in self.timers:
+                for timer in hot_timers:
                     if timer.handle.is_timer_ready():
                         timer.handle.call_timer()
                         timer.callback()
-                for sub in self.subscriptions:
+                for sub in hot_subscriptions:
                     with_info = sub._callback_type is Subscription.CallbackType.WithMessageInfo
                     while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
                         sub.callback(*taken) if with_info else sub.callback(taken[0])
@@ -129,8 +131,8 @@ def run_node(make: Callable[[], Node], args: list[str] | None = None) -> int:
     try:
         node = make()
         prioritise(node)
-        hot = getattr(node, "hot_path", ())
-        executor = HotPathExecutor(hot) if hot else SingleThreadedExecutor()
+        hot = hasattr(node, "hot_path")
+        executor = HotPathExecutor(lambda: node.hot_path) if hot else SingleThreadedExecutor()
         executor.add_node(node)
         spin_until(executor, stopping.is_set)
         if hasattr(node, "before_exit"):
