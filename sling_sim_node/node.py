@@ -23,6 +23,7 @@ from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -68,7 +69,7 @@ class SimNode(Node):
         self.safe_hold = SafeHold(setup)
         self.holding = False  # the watchdog fired: the simulator holds the sling itself
         self.watchdog_events = self.stale = 0
-        self.rejected = self.clamped = self.published = 0
+        self.rejected = self.clamped = self.published = self.failed_publishes = 0
         self.last_problem = ""
         self.state_pub = self.create_publisher(JointState, names.STATE, qos.stream(self.mode))
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, qos.stream(self.mode))
@@ -97,8 +98,17 @@ class SimNode(Node):
 
     def publish(self) -> None:
         t = self.now
-        self.clock_pub.publish(Clock(clock=convert.stamp(t)))
-        self.state_pub.publish(convert.state_message(t, self.plant.measure()))
+        try:
+            self.clock_pub.publish(Clock(clock=convert.stamp(t)))
+            self.state_pub.publish(convert.state_message(t, self.plant.measure()))
+        except _rclpy.RCLError as exc:
+            # A reliable reader so far behind that the history is full (measured: a
+            # recorder that fell 5000 samples behind a lockstep run): counted, and in
+            # lockstep offered again by `resend`, as the plant waits for its command.
+            self.failed_publishes += 1
+            self.last_problem = f"state of {t:.9f} s not published: {exc}"
+            self.get_logger().error(self.last_problem, throttle_duration_sec=1.0)
+            return
         self.current.append(nanoseconds(t))
         self.published += 1
         self.last_publish = time.monotonic()
@@ -181,7 +191,7 @@ class SimNode(Node):
     def report(self) -> None:
         level = DiagnosticStatus.OK
         message = f"{self.mode}, t = {self.now:.3f} s"
-        if self.rejected or self.clamped or self.stale:
+        if self.rejected or self.clamped or self.stale or self.failed_publishes:
             level = DiagnosticStatus.WARN
             message += f"; {self.last_problem}"
         if self.commanders.foreign():
@@ -204,7 +214,7 @@ class SimNode(Node):
             for q, n in (("p50", 50), ("p99", 99), ("max", 100))}
         array.status = [convert.status(self.get_name(), level, message, {
             names.SIM_TIME_KEY: f"{self.now:.9f}", "steps": self.k,
-            "published_states": self.published,
+            "published_states": self.published, "failed_publishes": self.failed_publishes,
             "rejected_commands": self.rejected, "stale_commands": self.stale,
             "clamped_commands": self.clamped, names.WATCHDOG_EVENTS_KEY: self.watchdog_events,
             "foreign_commands": self.foreign,

@@ -513,7 +513,7 @@ def test_the_hot_path_serves_its_timer_once_reset_and_gives_message_info(ros):
     sub = node.create_subscription(String, "/hot_path_probe",
                                    lambda msg, info: infos.append((info, time.monotonic())),
                                    qos.STREAM)
-    executor = HotPathExecutor((sub, timer))
+    executor = HotPathExecutor(lambda: (sub, timer))
     executor.add_node(node)
     try:
         deadline = time.monotonic() + 0.3
@@ -530,3 +530,34 @@ def test_the_hot_path_serves_its_timer_once_reset_and_gives_message_info(ros):
     finally:
         executor.shutdown()
         node.destroy_node()
+
+
+def test_a_state_the_history_cannot_take_is_counted_and_offered_again(ros):
+    """A reliable reader that takes nothing (a recorder fallen far behind, a stopped
+    process) fills the state publisher's history; Fast DDS then refuses the write.
+    The simulator counts it and goes on, offering the state again, instead of dying
+    mid-mission."""
+    ros(graph_params(control_period=0.001))  # 11 853 steps: more than the history holds
+    sim, probe = SimNode(), Probe()
+    stuck = Node("stuck_reader")  # never spun: its history fills
+    stuck.create_subscription(JointState, names.STATE, lambda m: None, qos.STREAM)
+    ex = SingleThreadedExecutor()
+    ex.add_node(sim)
+    ex.add_node(probe)
+    try:
+        spin_until(ex, lambda: probe.states and sim.state_pub.get_subscription_count() == 2)
+        deadline = time.monotonic() + 60.0
+        while not sim.failed_publishes:  # answer every state, as a controller does
+            assert time.monotonic() < deadline, f"no refused write after {sim.k} steps"
+            if probe.states:
+                probe.pub.publish(convert.command_message(probe.states.pop().header.stamp,
+                                                          0.0, 0.0))
+            ex.spin_once(timeout_sec=0.05)
+        k = sim.k
+        stuck.destroy_node()  # the reader goes: the state offered again gets through
+        spin_until(ex, lambda: probe.states
+                   and convert.state_from_message(probe.states[-1]).t == sim.now)
+        assert sim.k == k and sim.failed_publishes >= 1
+    finally:
+        for n in (sim, probe):
+            n.destroy_node()
