@@ -50,10 +50,10 @@ class HotPathExecutor(SingleThreadedExecutor):
     most of a 1 kHz period. This one serves the node's `hot_path` itself (its stream
     subscriptions; the simulator's pacing timer; every topic the recorder records)
     from a wait set built once: a due timer first, then every sample waiting, in
-    order. The same wait set holds the
-    node's other subscriptions, timers and services; when one of them is ready, and
-    at least every FULL_TURN s (QoS events, entities added since), the full
-    executor takes a turn. It looks at `stop` at least every SPIN_SLICE s.
+    order. The same wait set holds the node's other subscriptions, timers and
+    services; when one of them is ready, and at least every FULL_TURN s (QoS
+    events, entities added since), the full executor takes a turn. It looks at
+    `stop` at least every SPIN_SLICE s.
     """
 
     FULL_TURN = 1.0  # s wall
