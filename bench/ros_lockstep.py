@@ -95,7 +95,7 @@ def pingpong(domain: int, n: int, warmup: int = 300, timeout: float = 60.0) -> f
             while not got:
                 # the echo's writer may match this reader after answering the first states
                 # (volatile: that answer is lost): the warm-up offers its state again
-                rclpy.spin_once(node, timeout_sec=0.2) if k < warmup else rclpy.spin_once(node)
+                rclpy.spin_once(node, timeout_sec=0.2 if k < warmup else None)
                 if not got and k < warmup:
                     pub.publish(convert.state_message(float(k), state))
                 if time.monotonic() > deadline:

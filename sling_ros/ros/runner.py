@@ -101,7 +101,7 @@ class HotPathExecutor(SingleThreadedExecutor):
                 for sub in hot_subscriptions:
                     with_info = sub._callback_type is Subscription.CallbackType.WithMessageInfo
                     while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
-                        sub.callback(*taken) if with_info else sub.callback(taken[0])
+                        sub.callback(*(taken if with_info else taken[:1]))
                 if (wait_set.get_ready_entities("service")
                         or set(wait_set.get_ready_entities("subscription")) - hot
                         or set(wait_set.get_ready_entities("timer")) - hot):
