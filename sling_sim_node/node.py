@@ -9,8 +9,12 @@ time: control_period / real_time_factor) advances the plant to each period
 boundary and publishes the state there, holding the latest command, as hardware
 does; how late each tick is (the pacing jitter) is in its diagnostics. A command
 counts only if it answers one of the states of the last `command_timeout`; when
-none has come for that long the simulator holds the sling itself (the core's
-SafeHold: winch stopped, hub rate held), as drives must, until one does.
+a published state has gone unanswered for that long the simulator holds the
+sling itself (the core's SafeHold: winch stopped, hub rate held), as drives
+must, until a valid command comes. That time is counted in the simulator's
+ticks (control periods it ran), not from the last command: a simulator process
+that stalls publishes nothing the controller could answer, and the answer to
+its last state may still be in transit when it resumes.
 In every mode it applies commands only while the controller alone publishes
 them (ros.guard).
 """
@@ -32,7 +36,7 @@ from sling_ros.core.controller import SafeHold
 from sling_ros.core.errors import CommandError
 from sling_ros.core.phases import prepare
 from sling_ros.core.plant import Plant
-from sling_ros.core.safety import LatencyHistogram
+from sling_ros.core.safety import CommandTiming, LatencyHistogram
 from sling_ros.core.simulate import warm_up
 from sling_ros.core.timebase import nanoseconds, sample_time
 from sling_ros.core.vocabulary import REALTIME
@@ -65,7 +69,10 @@ class SimNode(Node):
         # 15 periods old, and a loaded machine's realtime run went unstable)
         self.command_timeout = command_timeout(opts["command_timeout"], self.dt / self.rtf)
         self.current = deque(maxlen=math.ceil(self.command_timeout * self.rtf / self.dt) + 1)
-        self.last_command_wall = 0.0
+        # publish -> valid command, on the clock of ticks run (half a tick of slack: a
+        # state published at one tick is silent at the tick command_timeout later)
+        self.answers = CommandTiming(timeout=self.command_timeout - self.dt / self.rtf / 2)
+        self.ticks = 0  # realtime: pacing ticks that advanced the plant
         self.safe_hold = SafeHold(setup)
         self.holding = False  # the watchdog fired: the simulator holds the sling itself
         self.watchdog_events = self.stale = 0
@@ -88,13 +95,18 @@ class SimNode(Node):
         self.pacer.cancel()
         # the loop's critical path (ros.runner): each command, and in realtime each tick
         self.hot_path = (commands, self.pacer)
-        self.create_timer(RESEND_PERIOD, self.resend)
+        self.resender = self.create_timer(RESEND_PERIOD, self.resend)
         self.create_timer(1.0, self.report)
         self.publish()
 
     @property
     def now(self) -> float:
         return sample_time(self.t0, self.k, self.dt)
+
+    @property
+    def ran(self) -> float:
+        """Wall time the pacer has run (s): its ticks, each one period."""
+        return self.ticks * self.wall_period
 
     def publish(self) -> None:
         t = self.now
@@ -109,9 +121,10 @@ class SimNode(Node):
             self.last_problem = f"state of {t:.9f} s not published: {exc}"
             self.get_logger().error(self.last_problem, throttle_duration_sec=1.0)
             return
-        self.current.append(nanoseconds(t))
-        self.published += 1
         self.last_publish = time.monotonic()
+        self.current.append(nanoseconds(t))
+        self.answers.state(self.current[-1], self.ran)
+        self.published += 1
 
     def step(self, torque: float, winch_rate: float) -> bool:
         """Advance one period; a non-finite command is rejected, never integrated."""
@@ -150,10 +163,12 @@ class SimNode(Node):
                                      f"not one of the last {self.command_timeout:g} s")
             else:
                 self.command = (torque, rate)
-                self.last_command_wall = time.monotonic()
+                self.answers.command(stamp_ns, self.ran)
                 if self.wall0 is None:  # the first command: period boundaries from now on
-                    self.wall0 = self.last_command_wall
+                    self.wall0 = time.monotonic()
                     self.pacer.reset()
+                    self.resender.cancel()  # the pacer publishes now (and its wake-ups cost
+                    # a full executor turn each, ~0.8 ms: most of a 1 kHz period)
                 if self.holding:  # commands again: the hold is over
                     self.holding = False
                     self.safe_hold.release()
@@ -161,6 +176,7 @@ class SimNode(Node):
             return
         if stamp_ns != nanoseconds(self.now):
             return  # answers an earlier state (a resend): already integrated
+        self.answers.command(stamp_ns, self.ran)
         if self.step(torque, rate):
             self.publish()
 
@@ -176,10 +192,11 @@ class SimNode(Node):
         if due > self.k:  # how late the oldest boundary not yet published is (a tick more
             # than a period late publishes several states at once)
             self.jitter.add(now - self.wall0 - (self.k + 1) * self.wall_period)
-        if now - self.last_command_wall > self.command_timeout and not self.holding:
+            self.ticks += 1
+        if not self.holding and self.answers.silent(self.ran):
             self.holding = True
             self.watchdog_events += 1
-            self.get_logger().error(f"no valid command for {self.command_timeout:g} s: "
+            self.get_logger().error(f"a state unanswered for {self.command_timeout:g} s: "
                                     "holding the sling safely")
         for _ in range(min(due - self.k, MAX_STEPS_PER_TICK)):
             command = self.safe_hold.command(self.plant.state) if self.holding else self.command
@@ -200,7 +217,7 @@ class SimNode(Node):
         self.commanders.refresh()
         if self.holding:
             level = DiagnosticStatus.ERROR
-            message += (f"; no valid command for {self.command_timeout:g} s: holding the sling "
+            message += (f"; a state unanswered for {self.command_timeout:g} s: holding the sling "
                         f"(winch stopped, hub at {self.safe_hold.rate} rad/s)")
         if self.wall0 is not None:
             lag = (time.monotonic() - self.wall0) * self.rtf - self.now

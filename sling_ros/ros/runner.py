@@ -49,9 +49,10 @@ class HotPathExecutor(SingleThreadedExecutor):
     ~0.8 ms of CPU (measured in a lockstep run), a third of the lockstep's step and
     most of a 1 kHz period. This one serves the node's `hot_path` itself (its stream
     subscriptions; the simulator's pacing timer; every topic the recorder records)
-    from a wait set built once: a due timer first, then every sample waiting, in
-    order. The same wait set holds the node's other subscriptions, timers and
-    services; when one of them is ready, and at least every FULL_TURN s (QoS
+    from a wait set built once: every sample waiting, in order, then a due timer
+    (so a simulator that ran late still integrates the command that has arrived,
+    as offline). The same wait set holds the node's other subscriptions, timers
+    and services; when one of them is ready, and at least every FULL_TURN s (QoS
     events, entities added since), the full executor takes a turn. It looks at
     `stop` at least every SPIN_SLICE s.
     """
@@ -94,14 +95,14 @@ class HotPathExecutor(SingleThreadedExecutor):
                 for service in services:
                     wait_set.add_service(service.handle)
                 wait_set.wait(round(SPIN_SLICE * 1e9))
-                for timer in hot_timers:
-                    if timer.handle.is_timer_ready():
-                        timer.handle.call_timer()
-                        timer.callback()
                 for sub in hot_subscriptions:
                     with_info = sub._callback_type is Subscription.CallbackType.WithMessageInfo
                     while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
                         sub.callback(*(taken if with_info else taken[:1]))
+                for timer in hot_timers:
+                    if timer.handle.is_timer_ready():
+                        timer.handle.call_timer()
+                        timer.callback()
                 if (wait_set.get_ready_entities("service")
                         or set(wait_set.get_ready_entities("subscription")) - hot
                         or set(wait_set.get_ready_entities("timer")) - hot):
