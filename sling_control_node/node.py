@@ -44,7 +44,7 @@ class ControlNode(Node):
         warm_up(setup)  # the compiled kernel loaded before the start, not on the clock
         self.started = False
         self.mode = MODE_RUN
-        self.modes_heard = 0  # the supervisor's mode messages (it repeats its mode at 2 Hz)
+        self.modes_heard = 0  # the supervisor's mode messages (repeated every 0.05 s)
         # A gap between answered states longer than the command timeout (in sim time)
         # means this controller stalled (or the plant did): the supervisor may have
         # tripped meanwhile, its hold not here yet. Hold until its next mode message.

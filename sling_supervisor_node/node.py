@@ -40,6 +40,11 @@ from sling_ros.ros.runner import run_node
 
 SPEC = SUPERVISOR
 DIAGNOSTICS_PERIOD = 0.5  # s wall
+# s wall: the mode is repeated this often; a controller that saw a gap in the states
+# holds until the next one (it cannot know whether a trip came meanwhile), so this
+# bounds that hold (at 2 Hz, a 0.5 s hold mid-deployment pushed the tabletop
+# tether beyond its angle limit)
+MODE_REPEAT = 0.05
 STATES_BEFORE_START = 1000  # kept until the first command says which one the mission starts at
 
 
@@ -84,12 +89,16 @@ class SupervisorNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
         # Commands before states (the first command starts the mission's account,
         # whichever states came with it), both on the hot path (ros.runner): every
-        # sample of the streams is read, none waits for a full executor turn.
-        self.hot_path = (
+        # sample of the streams is read, none waits for a full executor turn; so is
+        # the mode's repetition.
+        self.streams = (
             self.create_subscription(JointState, names.COMMAND, self.on_command,
                                      qos.stream(opts["mode"])),
             self.create_subscription(JointState, names.STATE, self.on_state,
                                      qos.stream(opts["mode"])))
+        self.hot_path = (*self.streams, self.create_timer(
+            MODE_REPEAT, lambda: self.mode_pub.publish(String(data=self.mode)),
+            clock=Clock(clock_type=ClockType.STEADY_TIME)))
         # who publishes the loop's streams (ros.guard): a foreign publisher trips
         self.stream_guards = (PublisherGuard(self, names.STATE,
                                       None if opts["mode"] == DRIVERS else {SIM.name}),
@@ -320,7 +329,6 @@ class SupervisorNode(Node):
     # ------------------------------------------------------------ diagnostics
     def publish_diagnostics(self) -> None:
         wall = time.monotonic()
-        self.mode_pub.publish(String(data=self.mode))  # repeated: a stalled controller waits on it
         for guard in self.stream_guards:
             guard.refresh()
         self.check_publishers()
@@ -361,7 +369,7 @@ class SupervisorNode(Node):
             **stream,
             # what it has matched: `sling run` starts the mission only once both are in
             **{names.matched_publishers_key(sub.topic_name): sub.get_publisher_count()
-               for sub in self.hot_path}})]
+               for sub in self.streams}})]
         self.diag_pub.publish(array)
 
 

@@ -90,3 +90,54 @@ def test_a_frozen_controller_leaves_the_sling_held_by_the_simulator():
             watcher.close()
             codes = stop_nodes(procs)
     assert codes == {spec.executable: 0 for spec in specs}, codes
+
+
+def test_a_stalled_simulator_is_not_a_silent_controller():
+    """The simulator's process stopped for twice its watchdog's timeout (SIGSTOP),
+    the controller alive: nothing was published that it could have answered, so
+    after SIGCONT the simulator's watchdog must not fire. (The controller, seeing
+    the gap in the states' stamps, holds until the supervisor's next mode message,
+    0.05 s at most: it cannot tell whose stall it was, nor whether the supervisor
+    tripped meanwhile.) The plant's own states deploy again, the simulator counts
+    no watchdog event, the mission completes."""
+    ms = mission("lab_tabletop")
+    specs = (SIM, CONTROLLER, SUPERVISOR)
+    stall = 2 * 3 * ms.control_period  # s wall: twice the default timeout (rtf 1)
+    with ros_domain(None) as domain, tempfile.TemporaryDirectory(prefix="sling-fault-") as tmp:
+        tmp = Path(tmp)
+        params = tmp / "params.yaml"
+        params.write_text(graph_params(ms, REALTIME, 1.0, specs=specs).text())
+        procs = start_nodes(specs, params, domain, tmp)
+        watcher = GraphWatcher(domain, name="fault_probe")
+        states: list[tuple[float, object]] = []  # (wall time received, sample)
+        watcher.node.create_subscription(
+            JointState, names.STATE,
+            lambda m: states.append((time.monotonic(), convert.state_from_message(m))),
+            qos.STREAM)
+        simulator = dict(procs)[SIM.executable]
+        try:
+            wait(watcher, lambda: not watcher.missing({s.name for s in specs}, False), 30.0,
+                 "the graph")
+            assert watcher.start_mission()[0]
+            wait(watcher, lambda: states and states[-1][1].state.length > 0.2, 30.0, "deploying")
+            simulator.send_signal(signal.SIGSTOP)
+            try:
+                time.sleep(stall)
+            finally:
+                simulator.send_signal(signal.SIGCONT)
+            resumed = time.monotonic()
+            wait(watcher, lambda: watcher.finished, 30.0, "the supervisor's summary")
+            wait(watcher, lambda: time.monotonic() > resumed + 2.5, 5.0, "the simulator's report")
+            summary = watcher.summary
+            assert int(watcher.simulator[names.WATCHDOG_EVENTS_KEY]) == 0, watcher.simulator
+            assert summary["outcome"] == "complete" and not summary["held"], summary["violations"]
+            after = [s for wall, s in states if wall > resumed]
+            assert len(after) > 50, "the simulator did not go on publishing"
+            reeling = [wall - resumed for wall, s in states
+                       if wall > resumed + 0.05 and s.state.length_rate > 0.0]
+            assert reeling and reeling[0] < 0.5, "the winch did not reel out again"
+            assert after[-1].state.length == pytest.approx(ms.final_length, abs=1e-3)
+        finally:
+            watcher.close()
+            codes = stop_nodes(procs)
+    assert codes == {spec.executable: 0 for spec in specs}, codes
