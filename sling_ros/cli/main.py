@@ -4,8 +4,9 @@
     sling simulate --config FILE [--set key=value]... [--json] [--continuous]
                    [--extend SECONDS] [--plot FILE.png] [--csv FILE]
     sling run      --config FILE [--set key=value]... [--json] [--mode lockstep|realtime]
-    sling report   RUN_OR_BAG [--out DIR] [--compare] [--json]
+    sling report   [RUN_OR_BAG] [--out DIR] [--compare] [--json]
     sling params   --config FILE [--set key=value]...    (a ROS params file)
+    sling emulate  --config FILE --rig FILE
 """
 from __future__ import annotations
 
@@ -13,23 +14,79 @@ import argparse
 import csv
 import json
 import math
+import os
 import sys
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from ..core.config import Mission, load_mission, parse_override
 from ..core.errors import ConfigError, SlingError
 from ..core.phases import prepare
-from ..core.simulate import COLUMNS, Run, simulate, simulate_continuous
+from ..core.simulate import COLUMNS, UNITS, Run, simulate, simulate_continuous
 from ..core.summary import jsonable
+from ..core.timebase import on_grid
 from ..core.vocabulary import LOCKSTEP, PHASES, RUN_MODES
 from ..nodes import REALTIME_PRIORITY
 
 
-def _mission_args(parser: argparse.ArgumentParser) -> None:
+def _mission_args(parser: argparse.ArgumentParser, json: bool = True) -> None:
     parser.add_argument("--config", required=True, metavar="FILE", help="mission YAML file")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override one mission key (repeatable); the value is YAML")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    if json:
+        parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Help that shows each option's default (unless it says it already, or the
+    option has none: a flag, a repeatable option, one whose absence means derived)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        nothing = (action.default is None or action.default is False or action.default == []
+                   or action.default is argparse.SUPPRESS)  # (0.0 == False: not `in`)
+        if "(default:" in text or nothing or not action.option_strings:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+def output_file(path: str | None, what: str, suffixes: tuple[str, ...] = ()) -> Path | None:
+    """An output file option checked before any work: its type, and a place it can be
+    written (the directories it needs are made when it is written)."""
+    if path is None:
+        return None
+    file = Path(path)
+    if file.is_dir():
+        raise SlingError(f"{what} {path}: is a directory; give a file name")
+    if suffixes and file.suffix.lower() not in suffixes:
+        raise SlingError(f"{what} {path}: must end in one of {', '.join(suffixes)}")
+    writable_place(file.parent, what, path)
+    return file
+
+
+def output_dir(path: str | None, what: str) -> Path | None:
+    """An output directory option checked before any work."""
+    if path is None:
+        return None
+    directory = Path(path)
+    if directory.exists() and not directory.is_dir():
+        raise SlingError(f"{what} {path}: is a file, not a directory")
+    writable_place(directory, what, path)
+    return directory
+
+
+def writable_place(directory: Path, what: str, given: str) -> None:
+    existing = directory.absolute()
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise SlingError(f"{what} {given}: {existing} is not a directory this user can write in")
+
+
+def figure_types() -> tuple[str, ...]:
+    """The file types matplotlib writes (.png, .svg, .pdf, ...)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+    return tuple(f".{ext}" for ext in FigureCanvasBase.get_supported_filetypes())
 
 
 def load(args) -> Mission:
@@ -69,8 +126,8 @@ def cmd_plan(args) -> int:
         "scenario": ms.scenario,
         "unlimited_power": ms.unlimited_power,
         "control_period_s": ms.control_period,
-        "mission_time_s": pl.mission_time,
-        "phases": [{"name": p.name, "start_s": p.start, "duration_s": p.duration}
+        "mission_time_s": on_grid(pl.mission_time),
+        "phases": [{"name": p.name, "start_s": on_grid(p.start), "duration_s": on_grid(p.duration)}
                    for p in pl.phases],
         "deploy_alpha_rad_s2": pl.deploy_alpha,
         "final_spin_accel_rad_s2": pl.final_spin_accel if ms.has_final_spin else None,
@@ -132,7 +189,9 @@ def write_csv(run: Run, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(COLUMNS)
+        # units in the names, as in the JSON keys (theta_dot_rad_s like final_hub_rate_rad_s)
+        w.writerow([f"{c}_{UNITS[c].replace('/', '_').replace('*', '_')}" if UNITS[c] else c
+                    for c in COLUMNS])
         cols = [run.series[c] for c in COLUMNS]
         for row in zip(*cols):
             w.writerow([*(f"{v:.12g}" for v in row[:-1]), PHASES[int(row[-1])]])
@@ -142,6 +201,8 @@ def cmd_simulate(args) -> int:
     ms = load(args)
     if args.extend < 0 or not math.isfinite(args.extend):
         raise SlingError(f"--extend {args.extend}: must be a finite number of seconds >= 0")
+    plot = output_file(args.plot, "--plot", figure_types()) if args.plot else None
+    csv_file = output_file(args.csv, "--csv", (".csv",))
     setup = prepare(ms)
     bar = ProgressBar(setup.plan.mission_time + args.extend)
     try:
@@ -151,18 +212,21 @@ def cmd_simulate(args) -> int:
             run = simulate(setup, extend=args.extend, progress=bar)
     finally:
         bar.close()
-    summary = dict(run.summary, method=run.method, steps=run.steps)
-    if args.csv:
-        write_csv(run, Path(args.csv))
-    if args.plot:
+    work = ({"solver_evaluations": run.evaluations} if args.continuous else {"steps": run.steps})
+    summary = dict(run.summary, method=run.method, **work)
+    if csv_file:
+        write_csv(run, csv_file)
+    if plot:
         power = "unlimited power" if ms.unlimited_power else f"P = {fmt_si(ms.power_limit, 'W')}"
-        plot_mission_for(run, args.plot, f"Scenario {ms.scenario}, {power} — {run.method}, "
-                                         f"control period {ms.control_period:g} s")
+        plot_mission_for(run, plot, f"Scenario {ms.scenario}, {power} — {run.method}, "
+                                    f"control period {ms.control_period:g} s")
     if args.json:
         print_json(summary)
     else:
+        work_text = (f"{run.evaluations} solver evaluations" if args.continuous
+                     else f"{run.steps} steps")
         print(summary_text(summary, f"Simulation ({run.method}): scenario {ms.scenario}, "
-                                    f"control period {ms.control_period:g} s, {run.steps} steps"))
+                                    f"control period {ms.control_period:g} s, {work_text}"))
         for label, value in (("figure", args.plot), ("csv", args.csv)):
             if value:
                 print(f"  {label:<18}{value}")
@@ -261,9 +325,19 @@ def cmd_emulate(args) -> int:
     return 0
 
 
+def newest_run(runs_dir: Path) -> Path:
+    """The newest run directory `sling run` made in `runs_dir` (named by UTC time)."""
+    runs = sorted(d for d in runs_dir.glob("*") if (d / "bag").is_dir()) if runs_dir.is_dir() else []
+    if not runs:
+        raise SlingError(f"no run directory in {runs_dir}/: give RUN_OR_BAG, or record a run "
+                         "with sling run")
+    return runs[-1]
+
+
 def cmd_report(args) -> int:
     from .report import report
-    result = report(Path(args.run), Path(args.out) if args.out else None, args.compare)
+    run = Path(args.run) if args.run else newest_run(Path(args.runs_dir))
+    result = report(run, output_dir(args.out, "--out"), args.compare)
     if args.json:
         print_json(result)
         return 0
@@ -285,24 +359,45 @@ def cmd_params(args) -> int:
     return 0
 
 
+EXIT_CODES_OFFLINE = """exit codes:
+  0  done (simulate: the mission completed)
+  1  simulate: the mission did not complete within its time limit
+  2  a configuration error (named on stderr; with --json, an object with an "error" field)"""
+
+
+def package_version() -> str:
+    try:
+        return version("sling_ros")
+    except PackageNotFoundError:  # run from a source tree that is not installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sling", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="sling", description=__doc__.split("\n\n")[0],
+                                     epilog="sling COMMAND --help: a command's options, their "
+                                            "defaults and its exit codes")
+    parser.add_argument("--version", action="version", version=f"sling {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("plan", help="analytic phase and mission times")
+
+    def command(name: str, help: str, epilog: str = EXIT_CODES_OFFLINE):
+        return sub.add_parser(name, help=help, description=help, epilog=epilog,
+                              formatter_class=HelpFormatter)
+    p = command("plan", "analytic phase and mission times")
     _mission_args(p)
     p.set_defaults(func=cmd_plan)
-    p = sub.add_parser("simulate", help="offline closed-loop run (or --continuous reference)")
+    p = command("simulate", "offline closed-loop run (or --continuous reference)")
     _mission_args(p)
     p.add_argument("--continuous", action="store_true",
                    help="continuous-time reference run (solve_ivp) instead of the sampled loop")
     p.add_argument("--extend", type=float, default=0.0, metavar="SECONDS",
                    help="run on after the mission, holding final rate and length")
-    p.add_argument("--plot", metavar="FILE.png", help="write the paper-style figure")
-    p.add_argument("--csv", metavar="FILE", help="write the time series")
+    p.add_argument("--plot", metavar="FILE.png", help="write the paper-style figure (PNG, SVG, "
+                                                       "PDF: by its suffix)")
+    p.add_argument("--csv", metavar="FILE.csv", help="write the time series (SI units, named in "
+                                                     "the header)")
     p.set_defaults(func=cmd_simulate)
-    p = sub.add_parser("run", help="run the ROS stack (simulator or drivers, controller, "
-                                   "supervisor, recorder)", epilog=EXIT_CODES_TEXT,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = command("run", "run the ROS stack (simulator or drivers, controller, supervisor, "
+                       "recorder)", epilog=EXIT_CODES_TEXT)
     _mission_args(p)
     p.add_argument("--mode", choices=RUN_MODES, default=LOCKSTEP,
                    help="lockstep or realtime: the simulator is the plant; drivers: no "
@@ -315,7 +410,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ROS_DOMAIN_ID (default: a free one of 20-100, locked for the run)")
     p.add_argument("--timeout", type=float, default=3600.0, metavar="SECONDS",
                    help="wall-clock limit of the mission")
-    p.add_argument("--startup-timeout", type=float, default=30.0, metavar="SECONDS")
+    p.add_argument("--startup-timeout", type=float, default=30.0, metavar="SECONDS",
+                   help="wall-clock limit for the nodes to come up and match each other")
     for param in node_options():  # the nodes' own parameters (sling_ros.nodes)
         p.add_argument(f"--{param.name.replace('_', '-')}", default=None,
                        **({"choices": param.choices} if param.choices else
@@ -328,29 +424,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs-dir", default="runs", metavar="DIR",
                    help="where run directories <UTC time>-<scenario>/ are made")
     p.set_defaults(func=cmd_run)
-    p = sub.add_parser("emulate", help="the rig file's emulated drives, backed by the mission's "
-                                       "plant, on a CAN bridge at 127.0.0.1 (ros2_control: "
-                                       "stand-ins for its controllers on ROS_DOMAIN_ID) (JSON "
-                                       "lines out; faults in: fault AXIS [CODE], freeze ENCODER, "
-                                       "silence, bus KIND)")
-    _mission_args(p)
+    p = command("emulate", "the rig file's emulated drives, backed by the mission's plant, on "
+                           "a CAN bridge at 127.0.0.1 (ros2_control: stand-ins for its "
+                           "controllers on ROS_DOMAIN_ID) (JSON lines out; faults in: fault "
+                           "AXIS [CODE], freeze ENCODER, silence, bus KIND)",
+                epilog="exit codes: 0 ended by SIGINT or end of input, 2 a configuration error")
+    _mission_args(p, json=False)
     p.add_argument("--rig", required=True, metavar="FILE", help="rig file (config/drives/)")
     p.add_argument("--realtime-priority", type=float, default=REALTIME_PRIORITY.default,
                    metavar="0-99",
                    help="SCHED_FIFO priority of the emulator's threads; 0: the default "
-                        f"scheduler (default: {REALTIME_PRIORITY.default})")
+                        "scheduler")
     p.set_defaults(func=cmd_emulate)
-    p = sub.add_parser("report", help="figures and summary of a recorded run (a run directory "
-                                      "or a bag)")
-    p.add_argument("run", metavar="RUN_OR_BAG")
+    p = command("report", "figures and summary of a recorded run (a run directory or a bag)")
+    p.add_argument("run", metavar="RUN_OR_BAG", nargs="?",
+                   help="a run directory or a bag (default: the newest run in --runs-dir)")
+    p.add_argument("--runs-dir", default="runs", metavar="DIR",
+                   help="where sling run made its run directories")
     p.add_argument("--out", metavar="DIR", help="where to write (default: RUN/report)")
     p.add_argument("--compare", action="store_true",
                    help="overlay the offline prediction and report the differences")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_report)
-    p = sub.add_parser("params", help="print the ROS params file of a mission (for ros2 run/launch)")
-    _mission_args(p)
-    p.add_argument("--mode", choices=RUN_MODES, default=LOCKSTEP)
+    p = command("params", "print the ROS params file of a mission (YAML, for ros2 run and "
+                          "launch)")
+    _mission_args(p, json=False)  # YAML only: JSON has no infinity, the unlimited limits
+    p.add_argument("--mode", choices=RUN_MODES, default=LOCKSTEP,
+                   help="the run mode the nodes' parameters are for")
     p.set_defaults(func=cmd_params)
     return parser
 

@@ -31,6 +31,8 @@ from .vocabulary import COMPLETE, PHASES
 COLUMNS = ("t", "theta", "theta_dot", "phi", "phi_dot", "length", "length_rate", "tension",
            "torque", "power", "kinetic_energy", "input_energy", "braking_energy", "phi_nominal",
            "phase")  # "phase" indexes vocabulary.PHASES
+UNITS = dict(zip(COLUMNS, ("s", "rad", "rad/s", "rad", "rad/s", "m", "m/s", "N", "N*m", "W", "J",
+                           "J", "J", "rad", "")))
 
 Progress = Callable[[float, str], None]  # (sim time s, phase name)
 
@@ -44,8 +46,9 @@ class Run:
     series: dict[str, np.ndarray]
     summary: dict
     method: str
-    steps: int = 0
+    steps: int = 0  # control steps (closed loop)
     transitions: list = field(default_factory=list)
+    evaluations: int = 0  # right-hand-side evaluations of the solver (continuous)
 
 
 def simulate(ms: Mission | MissionSetup, extend: float = 0.0, progress: Progress | None = None,
@@ -191,6 +194,7 @@ def simulate_continuous(ms: Mission | MissionSetup, extend: float = 0.0, rtol: f
     y = [*s[:5], ic.input_energy, 0.0]
     transitions: list[tuple[str, float]] = []
     chunks = []
+    evaluations = 0
     t_limit = t + run_time_limit(pl.mission_time, ms.control_period)
     index = 0
     while True:
@@ -212,6 +216,7 @@ def simulate_continuous(ms: Mission | MissionSetup, extend: float = 0.0, rtol: f
                             events=events, dense_output=True)
             if sol.status < 0:
                 raise SlingError(f"continuous reference failed in {ph.name}: {sol.message}")
+            evaluations += sol.nfev
             t_stop = sol.t[-1]
             grid = grid[grid < t_stop]
             for tt in [*grid, t_stop]:
@@ -230,4 +235,4 @@ def simulate_continuous(ms: Mission | MissionSetup, extend: float = 0.0, rtol: f
             break
     series = {c: np.array(col) for c, col in zip(COLUMNS, zip(*chunks))}
     return Run(ms, pl, series, summarize(setup, series, transitions), "continuous", 0,
-               transitions)
+               transitions, evaluations)

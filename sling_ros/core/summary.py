@@ -8,6 +8,7 @@ import math
 import numpy as np
 
 from .phases import MissionSetup
+from .timebase import on_grid
 from .vocabulary import COMPLETE, INITIAL_SPIN
 
 
@@ -40,8 +41,8 @@ def summarize(setup: MissionSetup, series: dict[str, np.ndarray],
         end = starts.get(names[i + 1] if i + 1 < len(names) else COMPLETE, math.nan)
         energy = (np.interp(end if math.isfinite(end) else t[-1], t, series["input_energy"])
                   - (0.0 if i == 0 else np.interp(starts[name], t, series["input_energy"])))
-        phases.append({"name": name, "start_s": starts[name], "duration_s": end - starts[name],
-                       "input_energy_J": float(energy)})
+        phases.append({"name": name, "start_s": on_grid(starts[name]),
+                       "duration_s": on_grid(end - starts[name]), "input_energy_J": float(energy)})
     completed = COMPLETE in starts
     mission_time = starts.get(COMPLETE, math.nan) - starts[INITIAL_SPIN]
     at_end = int(np.searchsorted(t, starts[COMPLETE])) if completed else len(t) - 1
@@ -53,7 +54,7 @@ def summarize(setup: MissionSetup, series: dict[str, np.ndarray],
         "deploy_law": None if ms.unlimited_power else ms.deploy_law,
         "control_period_s": ms.control_period,
         "completed": completed,
-        "mission_time_s": mission_time,
+        "mission_time_s": on_grid(mission_time),
         "phases": phases,
         "peak_tension_N": float(series["tension"][peak]),
         "peak_tension_time_s": float(t[peak]),

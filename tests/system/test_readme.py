@@ -8,7 +8,6 @@ import json
 import re
 import shlex
 import subprocess
-from pathlib import Path
 
 import pytest
 
@@ -21,7 +20,6 @@ COMMANDS = [line.split("#")[0].strip() for block in BLOCKS for line in block.spl
             if re.match(r"(\.venv/bin/)?sling ", line.strip().split("&& ")[-1])]
 # the setup line's last part is the main job
 COMMANDS = [c.split("&& ")[-1].removeprefix(".venv/bin/") for c in COMMANDS]
-PLACEHOLDER_RUN = re.compile(r"runs/\d{8}T\d{6}Z-[A-D]")
 EXITS = {  # what the README says each ends with
     "--tension-trip 1.5 --trip-action hold": {1},  # tripped, the sling held
     # complete; degraded, or tripped on a silent controller, when the machine makes
@@ -47,10 +45,8 @@ def workdir(tmp_path_factory):
 @pytest.mark.parametrize("command", sorted(COMMANDS, key=lambda c: "report" in c))
 def test_readme_command(command, workdir):
     args = shlex.split(command)[1:]
-    if args[0] == "report":  # the README's example run directory: one made by a run above
-        runs = sorted((workdir / "runs").iterdir())
-        assert runs, "no run directory to report on"
-        args = [PLACEHOLDER_RUN.sub(str(runs[0].relative_to(workdir)), a) for a in args]
+    if args[0] == "report":  # it reports on the newest run: one made by a run above
+        assert any((workdir / "runs").iterdir()), "no run directory to report on"
     out = subprocess.run([SLING, *args], cwd=workdir, capture_output=True, text=True,
                          timeout=300)
     want = next((codes for key, codes in EXITS.items() if key in command), {0})
@@ -68,5 +64,6 @@ def test_readme_command(command, workdir):
     if "--trip-action hold" in command:
         assert "outcome tripped" in out.stdout and "(NOT COMPLETED)" in out.stdout
         assert "sling held: winch stopped, hub at " in out.stdout
-    if args[0] == "report":
-        assert (Path(workdir) / args[1] / "report").is_dir()
+    if args[0] == "report":  # written into the newest run's directory
+        newest = sorted(d for d in (workdir / "runs").iterdir() if (d / "bag").is_dir())[-1]
+        assert (newest / "report").is_dir() and str(newest.name) in out.stdout

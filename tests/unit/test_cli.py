@@ -1,12 +1,14 @@
 """`sling plan` and `sling simulate` as a user runs them: the installed console script."""
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from tests.conftest import CONFIG
+from sling_ros.cli.main import build_parser
+from tests.conftest import CONFIG, ROOT
 
 SLING = str(Path(sys.executable).parent / "sling")
 SIMULATE_KEYS = {"scenario", "control_period_s", "mission_time_s", "phases", "peak_tension_N",
@@ -43,7 +45,9 @@ def test_simulate_json_csv_and_plot(tmp_path):
     assert summary["run_end_s"] == pytest.approx(2600.0)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20000
     lines = csv.read_text().splitlines()
-    assert lines[0].startswith("t,theta,theta_dot") and len(lines) == 2602
+    assert lines[0].startswith("t_s,theta_rad,theta_dot_rad_s,") and len(lines) == 2602
+    assert lines[0].endswith(",tension_N,torque_N_m,power_W,kinetic_energy_J,input_energy_J,"
+                             "braking_energy_J,phi_nominal_rad,phase")
     assert lines[-1].endswith(",complete")
 
 
@@ -57,6 +61,7 @@ def test_simulate_continuous():
     out = json.loads(sling("simulate", "--config", str(CONFIG / "paper_fig4.yaml"),
                            "--continuous", "--json").stdout)
     assert out["method"] == "continuous"
+    assert out["solver_evaluations"] > 1000 and "steps" not in out  # not "0 steps"
     # Eq. 33: 1965.3 s from L = 0; the run starts from L0 = 1 m, 0.08 s ahead
     assert out["mission_time_s"] == pytest.approx(1965.3 - 0.08, abs=0.05)
 
@@ -105,3 +110,57 @@ def test_run_options_are_refused_before_any_node_starts(tmp_path, option, words)
     assert words in out.stderr and json.loads(out.stdout) == {"error": out.stderr.split(
         "error: ", 1)[1].strip()}
     assert not (tmp_path / "runs").exists()  # nothing was started or recorded
+
+
+def test_version_is_the_package_version():
+    shipped = re.search(r"<version>(.+?)</version>", (ROOT / "package.xml").read_text()).group(1)
+    assert sling("--version").stdout.strip() == f"sling {shipped}"
+
+
+def test_every_option_has_help_and_shows_its_default():
+    parser = build_parser()
+    commands = next(a for a in parser._actions if a.choices and "run" in a.choices).choices
+    for name, command in commands.items():
+        for action in command._actions:
+            assert action.help, f"sling {name} {action.option_strings or action.dest}: no help"
+    text = sling("run", "--help").stdout
+    assert "wall-clock limit of the mission (default: 3600.0)" in " ".join(text.split())
+    assert "exit codes" in text and "4  degraded" in text
+    assert "(default: None)" not in text  # derived defaults say how
+    assert "exit codes" in sling("simulate", "--help").stdout
+
+
+def test_params_does_not_take_json_it_would_ignore():
+    out = sling("params", "--config", str(CONFIG / "lab_tabletop.yaml"), "--json", check=False)
+    assert out.returncode == 2 and "unrecognized arguments: --json" in out.stderr
+
+
+@pytest.mark.parametrize("option,words", [
+    (["--plot", "{tmp}/fig.xyz"], "--plot {tmp}/fig.xyz: must end in one of "),
+    (["--csv", "{tmp}/out.txt"], "--csv {tmp}/out.txt: must end in one of .csv"),
+    (["--csv", "{tmp}"], "is a directory"),
+    (["--plot", "{tmp}/a_file/fig.png"], "{tmp}/a_file is not a directory this user can write"),
+])
+def test_output_options_are_refused_before_any_work(tmp_path, option, words):
+    (tmp_path / "a_file").write_text("")
+    option = [o.format(tmp=tmp_path) for o in option]
+    out = sling("simulate", "--config", str(CONFIG / "paper_fig5.yaml"), "--json", *option,
+                check=False)
+    assert out.returncode == 2 and words.format(tmp=tmp_path) in out.stderr, out.stderr
+    assert "error" in json.loads(out.stdout) and sorted(tmp_path.iterdir()) == [tmp_path / "a_file"]
+
+
+def test_report_without_a_run_names_where_it_looked(tmp_path):
+    out = sling("report", "--runs-dir", str(tmp_path), check=False)
+    assert out.returncode == 2 and f"no run directory in {tmp_path}/" in out.stderr
+
+
+def test_reported_times_carry_no_float_noise():
+    """Phase times on the nanosecond grid: no -2.7e-10 s start, no 210000.00000000006 s."""
+    plan = json.loads(sling("plan", "--config", str(CONFIG / "paper_fig5.yaml"), "--json").stdout)
+    run = json.loads(sling("simulate", "--config", str(CONFIG / "lab_tabletop.yaml"),
+                           "--json").stdout)
+    assert plan["mission_time_s"] == 210125.0
+    for out in (plan, run):
+        times = [out["mission_time_s"], *(p[k] for p in out["phases"] for k in ("start_s", "duration_s"))]
+        assert all(t == round(t, 9) and t >= 0 for t in times if t is not None), times
