@@ -79,10 +79,10 @@ RUN_MODE = Param("mode", "", "how the plant runs: lockstep waits for each comman
                  choices=LOOP_MODES)
 
 
-def _derived(name: str, unit: str, what: str, rule: str) -> Param:
+def _derived(name: str, unit: str, what: str, rule: str, runtime: bool = False) -> Param:
     """A limit of the safety envelope: null derives it from the offline prediction."""
     return Param(name, unit, f"{what}; null: {rule} (core.safety)", default=None, low=0.0,
-                 nullable=True)
+                 nullable=True, runtime=runtime)
 
 
 SIM = NodeSpec(
@@ -107,11 +107,11 @@ SUPERVISOR = NodeSpec(
      Param("max_deadline_miss_fraction", "", "states answered late or never beyond which a "
            "completed mission is degraded", default=0.01, low=0.0, low_open=False, high=1.0),
      _derived("tension_warn", "N", "filtered tension at which diagnostics turn WARN",
-              "1.1 x the predicted peak tension"),
+              "1.1 x the predicted peak tension", runtime=True),
      _derived("tension_trip", "N", "filtered tension that trips the latched protection",
-              "1.25 x the predicted peak tension"),
+              "1.25 x the predicted peak tension", runtime=True),
      Param("tension_filter_time", "s", "time constant of the tension low-pass filter (sim time)",
-           default=0.0, low=0.0, low_open=False),
+           default=0.0, low=0.0, low_open=False, runtime=True),
      _derived("max_hub_rate", "rad/s", "hub rate that trips", "1.1 x the predicted peak"),
      _derived("max_tether_angle", "rad", "tether angle (either way) that trips",
               "1.1 x the predicted peak"),
@@ -119,7 +119,7 @@ SUPERVISOR = NodeSpec(
               "as a fraction of its peak hub rate and of final_length", "0.1"),
      Param("trip_action", "", "what a trip does until reset: hold (winch stopped, hub rate "
            "held) or abort (the same, and the mission ends)", default=MODE_HOLD, kind=str,
-           choices=TRIP_ACTIONS),
+           choices=TRIP_ACTIONS, runtime=True),
      Param("stale_timeout", "s", "wall time without a new state after which the plant counts "
            "as lost (diagnostics STALE, the mission failed)", default=2.0, low=0.0),
      Param("phase_grace", "s", "sim time the controller's phase may differ from the measured "

@@ -12,6 +12,7 @@ controller's first command answers.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -19,11 +20,13 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from sling_ros.core.errors import SlingError
 from sling_ros.core.phases import PhaseSequence, Resolution, prepare
 from sling_ros.core.safety import (LIMITS, CommandTiming, Envelope, Prediction, Protection,
                                    outcome)
@@ -113,6 +116,7 @@ class SupervisorNode(Node):
         self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.set_mode(MODE_RUN, "start-up")
+        self.add_on_set_parameters_callback(self.on_set_parameters)
 
     # ------------------------------------------------------------ mode
     def set_mode(self, mode: str, why: str) -> None:
@@ -126,6 +130,36 @@ class SupervisorNode(Node):
             self.tracker.hold(self.sim_time)
         self.mode_pub.publish(String(data=mode))
         self.event(f"mode {mode}: {why}")
+
+    def on_set_parameters(self, params) -> SetParametersResult:
+        """The limits settable while it runs (nodes.SUPERVISOR, `runtime`), validated
+        like at start-up, all or none; each change is an event. (rclpy refuses the
+        read-only rest before this is called.)"""
+        changes = {}
+        for param in params:
+            spec = SPEC.param(param.name)
+            if spec is None or not spec.runtime:
+                return SetParametersResult(successful=False,
+                                           reason=f"{param.name}: set at start-up only")
+            try:
+                value = spec.check(param.value)
+            except SlingError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            if value is None:
+                return SetParametersResult(successful=False, reason=(
+                    f"{param.name}: give a value; the derived one is "
+                    f"{getattr(self.envelope, param.name):g} {spec.unit}"))
+            changes[param.name] = value
+        def shown(name: str, value) -> str:
+            return f"{value:g} {SPEC.param(name).unit}".strip() if isinstance(value, float) \
+                else str(value)
+        limits = {k: v for k, v in changes.items() if k in LIMITS}
+        for name, value in changes.items():
+            was = getattr(self.envelope, name) if name in limits else self.opts[name]
+            self.event(f"{name} set to {shown(name, value)} (was {shown(name, was)})")
+        self.envelope = self.protection.envelope = dataclasses.replace(self.envelope, **limits)
+        self.opts.update(changes)
+        return SetParametersResult(successful=True)
 
     def event(self, text: str) -> None:
         self.events.append({"t_s": self.sim_time, "event": text})
@@ -364,6 +398,11 @@ class SupervisorNode(Node):
             "controller_phase": self.controller_phase, "mode": self.mode,
             "tension_filtered_N": "nan" if filtered is None else f"{filtered:.6g}",
             "protection": self.protection.level,
+            # the limits settable at run time, as in force now (the bag has each change)
+            "tension_warn_N": f"{self.envelope.tension_warn:.6g}",
+            "tension_trip_N": f"{self.envelope.tension_trip:.6g}",
+            "tension_filter_time_s": f"{self.envelope.tension_filter_time:.6g}",
+            "trip_action": self.opts["trip_action"],
             "mission_time_planned_s": f"{self.setup.plan.mission_time:.3f}",
             "summary_published": self.summary_sent, "bad_states": self.bad_states, **timing,
             **stream,

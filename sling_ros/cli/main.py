@@ -7,6 +7,7 @@
     sling report   [RUN_OR_BAG] [--out DIR] [--compare] [--json]
     sling params   --config FILE [--set key=value]...    (a ROS params file)
     sling emulate  --config FILE --rig FILE
+    sling param    KEY=VALUE... --domain ID   (the supervisor's limits, while it runs)
 """
 from __future__ import annotations
 
@@ -372,6 +373,47 @@ def package_version() -> str:
         return "unknown (not installed)"
 
 
+def runtime_params():
+    """The supervisor's parameters settable while it runs."""
+    from ..nodes import SUPERVISOR
+    return {p.name: p for p in SUPERVISOR.params if p.runtime}
+
+
+def cmd_param(args) -> int:
+    """Set the supervisor's run-time limits on a running mission."""
+    from ..core.config import read_yaml
+    from ..launcher.processes import DOMAIN_IDS
+    from ..nodes import SUPERVISOR
+    settable = runtime_params()
+    values = {}
+    for text in args.assignments:
+        key, sep, raw = text.partition("=")
+        if not sep or key not in settable:
+            raise ConfigError(f"{text!r}: expected KEY=VALUE with KEY one of {', '.join(settable)}")
+        value = settable[key].check(read_yaml(raw))
+        if value is None:
+            raise ConfigError(f"{text!r}: give a value (null, derived, is for the start only)")
+        values[key] = float(value) if settable[key].kind is float else value
+    if not DOMAIN_IDS[0] <= args.domain <= DOMAIN_IDS[-1]:
+        raise ConfigError(f"--domain {args.domain}: a ROS_DOMAIN_ID is a whole number in "
+                          f"[{DOMAIN_IDS[0]}, {DOMAIN_IDS[-1]}]")
+    if not 0.0 < args.timeout < math.inf:
+        raise ConfigError(f"--timeout {args.timeout}: must be a finite number of seconds > 0")
+    from ..launcher.watcher import GraphWatcher  # rclpy only when ROS is asked for
+    watcher = GraphWatcher(args.domain, name="sling_param")
+    try:
+        done, why = watcher.set_parameters(SUPERVISOR.name, values, args.timeout)
+    finally:
+        watcher.close()
+    if not done:
+        raise SlingError(f"{SUPERVISOR.name} refused: {why}" if done is False else why)
+    if args.json:
+        print_json({"node": SUPERVISOR.name, "set": values})
+    else:
+        print(f"{SUPERVISOR.name}: " + ", ".join(f"{k} = {v}" for k, v in values.items()))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sling", description=__doc__.split("\n\n")[0],
                                      epilog="sling COMMAND --help: a command's options, their "
@@ -452,6 +494,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=RUN_MODES, default=LOCKSTEP,
                    help="the run mode the nodes' parameters are for")
     p.set_defaults(func=cmd_params)
+    p = command("param", "set the supervisor's limits while a mission runs (each change is an "
+                         f"event in its summary): {', '.join(runtime_params())}",
+                epilog="exit codes: 0 set, 2 refused (why on stderr) or no supervisor on the "
+                       "domain")
+    p.add_argument("assignments", nargs="+", metavar="KEY=VALUE", help="the value is YAML")
+    p.add_argument("--domain", type=int, required=True, metavar="ID",
+                   help="the run's ROS_DOMAIN_ID (give sling run --domain ID to know it)")
+    p.add_argument("--timeout", type=float, default=10.0, metavar="SECONDS",
+                   help="how long to wait for the supervisor and its answer")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_param)
     return parser
 
 

@@ -29,6 +29,7 @@ class Param:
     high_open: bool = False
     choices: tuple = ()
     nullable: bool = False  # None means "derived from the other keys"
+    runtime: bool = False  # may be set while its node runs (ros2 param set, sling param)
 
     def range_text(self) -> str:
         if self.choices:

@@ -13,6 +13,8 @@ from collections import deque
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -202,6 +204,22 @@ class GraphWatcher:
             return None
         finally:
             self.node.destroy_client(client)
+
+    def set_parameters(self, node: str, values: dict, timeout: float = 10.0) -> tuple[bool | None, str]:
+        """Set parameters of `node` all at once (rcl_interfaces SetParametersAtomically):
+        (set, or None when no answer came; the node's reason when refused)."""
+        client = AsyncParameterClient(self.node, node)  # its clients end with the node
+        if not client.wait_for_services(timeout_sec=timeout):
+            return False, f"no node {node} on ROS domain {self.domain}"
+        future = client.set_parameters_atomically(
+            [Parameter(k, value=v) for k, v in values.items()])
+        deadline = time.monotonic() + timeout
+        while not future.done() and time.monotonic() < deadline:
+            self.spin(0.05)
+        if not future.done():
+            return None, f"no answer from {node} within {timeout:g} s"
+        result = future.result().result
+        return result.successful, result.reason
 
     def _call(self, client, timeout: float, request=None) -> tuple[bool | None, str]:
         if not client.wait_for_service(timeout_sec=min(timeout, 1.0)):

@@ -20,7 +20,7 @@ from ..core.schema import REQUIRED, Param
 
 def descriptor(p: Param) -> ParameterDescriptor:
     d = ParameterDescriptor(description=f"{p.description} [{p.unit or '-'}; {p.range_text()}]",
-                            read_only=True)
+                            read_only=not p.runtime)
     if p.kind is float and not p.nullable:
         d.floating_point_range = [FloatingPointRange(from_value=p.low, to_value=p.high, step=0.0)]
     return d

@@ -96,9 +96,10 @@ def test_msg_docs_names_exactly_what_the_nodes_declare(ros, tmp_path):
     assert {(r[0], r[1]) for r in node_rows} | {(n, k) for n in NODE_CLASSES for k in mission_keys} \
         == params
     specs = {spec.name: {p.name: p for p in spec.params} for spec in NODES}
-    for node, name, kind, unit, default, allowed, meaning in node_rows:
+    for node, name, kind, unit, default, allowed, runtime, meaning in node_rows:
         p = specs[node][name]
         assert (unit, allowed, meaning) == (p.unit or "—", p.range_text(), p.description)
+        assert runtime == ("yes" if p.runtime else "—"), name
         assert kind == ("string" if p.kind is str else "double")
 
 
