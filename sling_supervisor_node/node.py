@@ -51,6 +51,11 @@ MODE_REPEAT = 0.05
 STATES_BEFORE_START = 1000  # kept until the first command says which one the mission starts at
 
 
+def shown(name: str, value) -> str:
+    """A parameter's value for an event: a number with its unit, or the text."""
+    return f"{value:g} {SPEC.param(name).unit}".strip() if isinstance(value, float) else str(value)
+
+
 class SupervisorNode(Node):
     def __init__(self):
         super().__init__(SPEC.name)
@@ -150,9 +155,6 @@ class SupervisorNode(Node):
                     f"{param.name}: give a value; the derived one is "
                     f"{getattr(self.envelope, param.name):g} {spec.unit}"))
             changes[param.name] = value
-        def shown(name: str, value) -> str:
-            return f"{value:g} {SPEC.param(name).unit}".strip() if isinstance(value, float) \
-                else str(value)
         limits = {k: v for k, v in changes.items() if k in LIMITS}
         for name, value in changes.items():
             was = getattr(self.envelope, name) if name in limits else self.opts[name]

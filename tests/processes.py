@@ -179,6 +179,60 @@ class Probe:
         self.close()
 
 
+def wait(watcher, condition, timeout: float, what: str) -> None:
+    """Spin a GraphWatcher until `condition()`, at most `timeout` s."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        watcher.spin(0.02)
+
+
+class Graph:
+    """Nodes in realtime on a ROS domain of their own, and a GraphWatcher there
+    (`realtime_graph`); `codes`: the nodes' exit codes once ended."""
+
+    def __init__(self, domain: int, procs, watcher):
+        self.domain, self.procs, self.watcher = domain, procs, watcher
+        self.codes: dict[str, int] = {}
+
+    def process(self, spec) -> subprocess.Popen:
+        return dict(self.procs)[spec.executable]
+
+    def record_states(self) -> list[tuple[float, object]]:
+        """Every state the plant publishes from now on, with the wall time it arrived."""
+        from sensor_msgs.msg import JointState
+
+        from sling_ros.ros import convert, names, qos
+        states: list[tuple[float, object]] = []
+        self.watcher.node.create_subscription(
+            JointState, names.STATE,
+            lambda m: states.append((time.monotonic(), convert.state_from_message(m))),
+            qos.STREAM)
+        return states
+
+
+@contextmanager
+def realtime_graph(ms, specs, name: str = "fault_probe", ready=None):
+    """Start `specs` in realtime (rtf 1) on the mission `ms`, wait (bounded) until
+    `ready(watcher)` (default: the watcher sees the loop's nodes matched, as `sling
+    run` waits before a start), and end them by PID on the way out."""
+    from sling_ros.core.vocabulary import REALTIME
+    from sling_ros.launcher.processes import start_nodes, stop_nodes
+    from sling_ros.launcher.watcher import GraphWatcher
+    with ros_domain(None) as domain, tempfile.TemporaryDirectory(prefix="sling-graph-") as tmp:
+        params = Path(tmp) / "params.yaml"
+        params.write_text(graph_params(ms, REALTIME, 1.0, specs=specs).text())
+        procs = start_nodes(specs, params, domain, Path(tmp))
+        graph = Graph(domain, procs, GraphWatcher(domain, name=name))
+        try:
+            ready = ready or (lambda w: not w.missing({s.name for s in specs}, False))
+            wait(graph.watcher, lambda: ready(graph.watcher), 30.0, "the graph")
+            yield graph
+        finally:
+            graph.watcher.close()
+            graph.codes.update(stop_nodes(procs))
+
+
 def assert_held(states: list, rate: float | None = None, rel: float = 1e-3,
                 least: int = 10) -> None:
     """The plant's own states (at least `least` of them) show the safe hold: the

@@ -207,10 +207,11 @@ class GraphWatcher:
 
     def set_parameters(self, node: str, values: dict, timeout: float = 10.0) -> tuple[bool | None, str]:
         """Set parameters of `node` all at once (rcl_interfaces SetParametersAtomically):
-        (set, or None when no answer came; the node's reason when refused)."""
+        (True, ""), (False, the node's reason) when refused, or (None, why) when the
+        node was not found or did not answer."""
         client = AsyncParameterClient(self.node, node)  # its clients end with the node
         if not client.wait_for_services(timeout_sec=timeout):
-            return False, f"no node {node} on ROS domain {self.domain}"
+            return None, f"no node {node} on ROS domain {self.domain}"
         future = client.set_parameters_atomically(
             [Parameter(k, value=v) for k, v in values.items()])
         deadline = time.monotonic() + timeout

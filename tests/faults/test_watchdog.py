@@ -4,29 +4,17 @@ domain of their own, started and ended by PID, every wait bounded."""
 from __future__ import annotations
 
 import signal
-import tempfile
 import time
-from pathlib import Path
 
 import pytest
-from sensor_msgs.msg import JointState
 
-from sling_ros.core.vocabulary import REALTIME
-from sling_ros.launcher.processes import graph_params, ros_domain, start_nodes, stop_nodes
-from sling_ros.launcher.watcher import GraphWatcher
 from sling_ros.nodes import CONTROLLER, SIM, SUPERVISOR
-from sling_ros.ros import convert, names, qos
+from sling_ros.ros import names
 from tests.conftest import mission
+from tests.processes import realtime_graph, wait
 
 FREEZE = 1.5  # s wall the controller is stopped for
 SETTLE = 0.25  # s wall after the freeze begins: the 30 ms watchdog has fired by then
-
-
-def wait(watcher, condition, timeout, what):
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        watcher.spin(0.02)
 
 
 def test_a_frozen_controller_leaves_the_sling_held_by_the_simulator():
@@ -37,59 +25,44 @@ def test_a_frozen_controller_leaves_the_sling_held_by_the_simulator():
     controller, so after SIGCONT the sling stays held."""
     ms = mission("lab_tabletop")
     specs = (SIM, CONTROLLER, SUPERVISOR)
-    with ros_domain(None) as domain, tempfile.TemporaryDirectory(prefix="sling-fault-") as tmp:
-        tmp = Path(tmp)
-        params = tmp / "params.yaml"
-        params.write_text(graph_params(ms, REALTIME, 1.0, specs=specs).text())
-        procs = start_nodes(specs, params, domain, tmp)
-        watcher = GraphWatcher(domain, name="fault_probe")
-        states: list[tuple[float, object]] = []  # (wall time received, sample)
-        watcher.node.create_subscription(
-            JointState, names.STATE,
-            lambda m: states.append((time.monotonic(), convert.state_from_message(m))),
-            qos.STREAM)
-        controller = dict(procs)[CONTROLLER.executable]
+    with realtime_graph(ms, specs) as graph:
+        watcher, states = graph.watcher, graph.record_states()  # (wall time received, sample)
+        controller = graph.process(CONTROLLER)
+        assert watcher.start_mission()[0]
+        wait(watcher, lambda: states and states[-1][1].state.length > 0.2, 30.0, "deploying")
+        frozen_at = time.monotonic()
+        controller.send_signal(signal.SIGSTOP)
         try:
-            wait(watcher, lambda: not watcher.missing({s.name for s in specs}, False), 30.0,
-                 "the graph")
-            assert watcher.start_mission()[0]
-            wait(watcher, lambda: states and states[-1][1].state.length > 0.2, 30.0, "deploying")
-            frozen_at = time.monotonic()
-            controller.send_signal(signal.SIGSTOP)
-            try:
-                wait(watcher, lambda: time.monotonic() > frozen_at + FREEZE, FREEZE + 5.0,
-                     "the freeze")
-            finally:
-                controller.send_signal(signal.SIGCONT)
-            # when each state was published (rtf 1: stamp - offset on the wall clock), from
-            # the least delayed one: on a loaded machine this probe receives late
-            offset = max(s.t - wall for wall, s in states if s.state.length > 0.2)  # running
-            held = [s for _, s in states if frozen_at + SETTLE < s.t - offset < frozen_at + FREEZE]
-            assert len(held) > 50, "the simulator went on publishing during the freeze"
-            assert held[-1].t - held[0].t > 0.5 * (FREEZE - SETTLE)  # sim time went on
-            assert all(s.state.length_rate == 0.0 for s in held)  # winch stopped
-            assert held[-1].state.length == held[0].state.length < ms.final_length
-            rate = held[0].state.theta_dot
-            assert rate > 2.9  # the deployment rate (3 rad/s), not dragged down
-            assert all(s.state.theta_dot == pytest.approx(rate, rel=1e-3) for s in held)
-            # the supervisor saw the state go unanswered: a trip, named, and the hold
-            wait(watcher, lambda: watcher.finished, 30.0, "the supervisor's summary")
-            summary = watcher.summary
-            assert summary["outcome"] == "tripped" and summary["held"], (summary["events"], summary["lost"])
-            assert summary["violations"][0].startswith("controller silent: a state unanswered")
-            # commands again, but a controller that went silent is not trusted until an
-            # operator resumes: it obeys the supervisor's hold, the sling stays held
-            resumed = time.monotonic()
-            wait(watcher, lambda: time.monotonic() > resumed + 1.0, 5.0, "a second")
-            after = [s for wall, s in states if wall > resumed + 0.2]
-            assert len(after) > 50
-            assert all(s.state.length_rate == 0.0 for s in after)
-            assert after[-1].state.length == held[-1].state.length
-            assert all(s.state.theta_dot == pytest.approx(rate, rel=1e-3) for s in after)
+            wait(watcher, lambda: time.monotonic() > frozen_at + FREEZE, FREEZE + 5.0,
+                 "the freeze")
         finally:
-            watcher.close()
-            codes = stop_nodes(procs)
-    assert codes == {spec.executable: 0 for spec in specs}, codes
+            controller.send_signal(signal.SIGCONT)
+        # when each state was published (rtf 1: stamp - offset on the wall clock), from
+        # the least delayed one: on a loaded machine this probe receives late
+        offset = max(s.t - wall for wall, s in states if s.state.length > 0.2)  # running
+        held = [s for _, s in states if frozen_at + SETTLE < s.t - offset < frozen_at + FREEZE]
+        assert len(held) > 50, "the simulator went on publishing during the freeze"
+        assert held[-1].t - held[0].t > 0.5 * (FREEZE - SETTLE)  # sim time went on
+        assert all(s.state.length_rate == 0.0 for s in held)  # winch stopped
+        assert held[-1].state.length == held[0].state.length < ms.final_length
+        rate = held[0].state.theta_dot
+        assert rate > 2.9  # the deployment rate (3 rad/s), not dragged down
+        assert all(s.state.theta_dot == pytest.approx(rate, rel=1e-3) for s in held)
+        # the supervisor saw the state go unanswered: a trip, named, and the hold
+        wait(watcher, lambda: watcher.finished, 30.0, "the supervisor's summary")
+        summary = watcher.summary
+        assert summary["outcome"] == "tripped" and summary["held"], (summary["events"], summary["lost"])
+        assert summary["violations"][0].startswith("controller silent: a state unanswered")
+        # commands again, but a controller that went silent is not trusted until an
+        # operator resumes: it obeys the supervisor's hold, the sling stays held
+        resumed = time.monotonic()
+        wait(watcher, lambda: time.monotonic() > resumed + 1.0, 5.0, "a second")
+        after = [s for wall, s in states if wall > resumed + 0.2]
+        assert len(after) > 50
+        assert all(s.state.length_rate == 0.0 for s in after)
+        assert after[-1].state.length == held[-1].state.length
+        assert all(s.state.theta_dot == pytest.approx(rate, rel=1e-3) for s in after)
+    assert graph.codes == {spec.executable: 0 for spec in specs}, graph.codes
 
 
 def test_a_stalled_simulator_is_not_a_silent_controller():
@@ -103,41 +76,26 @@ def test_a_stalled_simulator_is_not_a_silent_controller():
     ms = mission("lab_tabletop")
     specs = (SIM, CONTROLLER, SUPERVISOR)
     stall = 2 * 3 * ms.control_period  # s wall: twice the default timeout (rtf 1)
-    with ros_domain(None) as domain, tempfile.TemporaryDirectory(prefix="sling-fault-") as tmp:
-        tmp = Path(tmp)
-        params = tmp / "params.yaml"
-        params.write_text(graph_params(ms, REALTIME, 1.0, specs=specs).text())
-        procs = start_nodes(specs, params, domain, tmp)
-        watcher = GraphWatcher(domain, name="fault_probe")
-        states: list[tuple[float, object]] = []  # (wall time received, sample)
-        watcher.node.create_subscription(
-            JointState, names.STATE,
-            lambda m: states.append((time.monotonic(), convert.state_from_message(m))),
-            qos.STREAM)
-        simulator = dict(procs)[SIM.executable]
+    with realtime_graph(ms, specs) as graph:
+        watcher, states = graph.watcher, graph.record_states()  # (wall time received, sample)
+        simulator = graph.process(SIM)
+        assert watcher.start_mission()[0]
+        wait(watcher, lambda: states and states[-1][1].state.length > 0.2, 30.0, "deploying")
+        simulator.send_signal(signal.SIGSTOP)
         try:
-            wait(watcher, lambda: not watcher.missing({s.name for s in specs}, False), 30.0,
-                 "the graph")
-            assert watcher.start_mission()[0]
-            wait(watcher, lambda: states and states[-1][1].state.length > 0.2, 30.0, "deploying")
-            simulator.send_signal(signal.SIGSTOP)
-            try:
-                time.sleep(stall)
-            finally:
-                simulator.send_signal(signal.SIGCONT)
-            resumed = time.monotonic()
-            wait(watcher, lambda: watcher.finished, 30.0, "the supervisor's summary")
-            wait(watcher, lambda: time.monotonic() > resumed + 2.5, 5.0, "the simulator's report")
-            summary = watcher.summary
-            assert int(watcher.simulator[names.WATCHDOG_EVENTS_KEY]) == 0, watcher.simulator
-            assert summary["outcome"] == "complete" and not summary["held"], summary["violations"]
-            after = [s for wall, s in states if wall > resumed]
-            assert len(after) > 50, "the simulator did not go on publishing"
-            reeling = [wall - resumed for wall, s in states
-                       if wall > resumed + 0.05 and s.state.length_rate > 0.0]
-            assert reeling and reeling[0] < 0.5, "the winch did not reel out again"
-            assert after[-1].state.length == pytest.approx(ms.final_length, abs=1e-3)
+            time.sleep(stall)
         finally:
-            watcher.close()
-            codes = stop_nodes(procs)
-    assert codes == {spec.executable: 0 for spec in specs}, codes
+            simulator.send_signal(signal.SIGCONT)
+        resumed = time.monotonic()
+        wait(watcher, lambda: watcher.finished, 30.0, "the supervisor's summary")
+        wait(watcher, lambda: time.monotonic() > resumed + 2.5, 5.0, "the simulator's report")
+        summary = watcher.summary
+        assert int(watcher.simulator[names.WATCHDOG_EVENTS_KEY]) == 0, watcher.simulator
+        assert summary["outcome"] == "complete" and not summary["held"], summary["violations"]
+        after = [s for wall, s in states if wall > resumed]
+        assert len(after) > 50, "the simulator did not go on publishing"
+        reeling = [wall - resumed for wall, s in states
+                   if wall > resumed + 0.05 and s.state.length_rate > 0.0]
+        assert reeling and reeling[0] < 0.5, "the winch did not reel out again"
+        assert after[-1].state.length == pytest.approx(ms.final_length, abs=1e-3)
+    assert graph.codes == {spec.executable: 0 for spec in specs}, graph.codes

@@ -5,26 +5,14 @@ and ended by PID, every wait bounded."""
 from __future__ import annotations
 
 import subprocess
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
 from sling_ros.core.simulate import simulate
-from sling_ros.core.vocabulary import REALTIME
-from sling_ros.launcher.processes import graph_params, ros_domain, start_nodes, stop_nodes
-from sling_ros.launcher.watcher import GraphWatcher
 from sling_ros.nodes import CONTROLLER, SIM, SUPERVISOR
 from tests.conftest import mission
-from tests.processes import SLING
-
-
-def wait(watcher, condition, timeout, what):
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        watcher.spin(0.02)
+from tests.processes import SLING, realtime_graph, wait
 
 
 def test_a_trip_limit_and_action_set_mid_mission_act_and_are_events():
@@ -39,53 +27,43 @@ def test_a_trip_limit_and_action_set_mid_mission_act_and_are_events():
     offline = simulate(ms)
     crossing = offline.series["t"][np.argmax(offline.series["tension"] >= 1.5)]
     specs = (SIM, CONTROLLER, SUPERVISOR)
-    with ros_domain(None) as domain, tempfile.TemporaryDirectory(prefix="sling-param-") as tmp:
-        tmp = Path(tmp)
-        params = tmp / "params.yaml"
-        params.write_text(graph_params(ms, REALTIME, 1.0, specs=specs).text())
-        procs = start_nodes(specs, params, domain, tmp)
-        watcher = GraphWatcher(domain, name="param_probe")
+    with realtime_graph(ms, specs, name="param_probe") as graph:
+        watcher = graph.watcher
         watcher.watch_states()
-        try:
-            wait(watcher, lambda: not watcher.missing({s.name for s in specs}, False), 30.0,
-                 "the graph")
-            assert watcher.start_mission()[0]
-            wait(watcher, lambda: watcher.sim_time > 1.0, 30.0, "deploying")
-            for refused, why in (({"tension_trip": -5.0}, "tension_trip = -5: outside"),
-                                 ({"final_length": 2.0}, "read-only"),
-                                 ({"tension_trip": 1.5, "payload_mass": 1.0}, "read-only")):
-                done, reason = watcher.set_parameters(SUPERVISOR.name, refused)
-                assert done is False and why in reason, reason
-            done, reason = watcher.set_parameters(SUPERVISOR.name,
-                                                  {"tension_trip": 1.5, "trip_action": "abort"})
-            assert done, reason
-            wait(watcher, lambda: watcher.supervisor.get("tension_trip_N") == "1.5", 5.0,
-                 "the new limit in the diagnostics")
-            assert watcher.supervisor["trip_action"] == "abort"
-            wait(watcher, lambda: watcher.finished, 40.0, "the supervisor's summary")
-            summary = watcher.summary
-            assert summary["outcome"] == "aborted", summary["violations"]
-            violation = summary["violations"][0]
-            assert violation.startswith("tension ") and ">= trip 1.5 N" in violation, violation
-            tripped = float(violation.rsplit("t = ", 1)[1].rstrip(" s)"))
-            assert abs(tripped - crossing) < 0.1, (tripped, crossing)  # offline: 11.27 s
-            events = [e["event"] for e in summary["events"]]
-            assert any(e.startswith("tension_trip set to 1.5 N (was ") for e in events), events
-            assert "trip_action set to abort (was hold)" in events
-            # the plant's own states: the hub held at its rate of the trip, short of the
-            # final spin's end, the winch still
-            ended = time.monotonic()  # (the probe may still take a state of before it)
-            wait(watcher, lambda: time.monotonic() > ended + 1.2, 5.0, "a second")
-            held = [s for wall, s in watcher.states if wall > ended + 0.2]
-            assert len(held) > 20
-            assert all(s.length_rate == 0.0 for s in held)
-            rates = [s.theta_dot for s in held]
-            assert max(rates) - min(rates) < 1e-3 * rates[0], rates
-            assert held[0].theta_dot < 0.99 * offline.summary["final_hub_rate_rad_s"]
-        finally:
-            watcher.close()
-            codes = stop_nodes(procs)
-    assert codes == {spec.executable: 0 for spec in specs}, codes
+        assert watcher.start_mission()[0]
+        wait(watcher, lambda: watcher.sim_time > 1.0, 30.0, "deploying")
+        for refused, why in (({"tension_trip": -5.0}, "tension_trip = -5: outside"),
+                             ({"final_length": 2.0}, "read-only"),
+                             ({"tension_trip": 1.5, "payload_mass": 1.0}, "read-only")):
+            done, reason = watcher.set_parameters(SUPERVISOR.name, refused)
+            assert done is False and why in reason, reason
+        done, reason = watcher.set_parameters(SUPERVISOR.name,
+                                              {"tension_trip": 1.5, "trip_action": "abort"})
+        assert done, reason
+        wait(watcher, lambda: watcher.supervisor.get("tension_trip_N") == "1.5", 5.0,
+             "the new limit in the diagnostics")
+        assert watcher.supervisor["trip_action"] == "abort"
+        wait(watcher, lambda: watcher.finished, 40.0, "the supervisor's summary")
+        summary = watcher.summary
+        assert summary["outcome"] == "aborted", summary["violations"]
+        violation = summary["violations"][0]
+        assert violation.startswith("tension ") and ">= trip 1.5 N" in violation, violation
+        tripped = float(violation.rsplit("t = ", 1)[1].rstrip(" s)"))
+        assert abs(tripped - crossing) < 0.1, (tripped, crossing)  # offline: 11.27 s
+        events = [e["event"] for e in summary["events"]]
+        assert any(e.startswith("tension_trip set to 1.5 N (was ") for e in events), events
+        assert "trip_action set to abort (was hold)" in events
+        # the plant's own states: the hub held at its rate of the trip, short of the
+        # final spin's end, the winch still
+        ended = time.monotonic()  # (the probe may still take a state of before it)
+        wait(watcher, lambda: time.monotonic() > ended + 1.2, 5.0, "a second")
+        held = [s for wall, s in watcher.states if wall > ended + 0.2]
+        assert len(held) > 20
+        assert all(s.length_rate == 0.0 for s in held)
+        rates = [s.theta_dot for s in held]
+        assert max(rates) - min(rates) < 1e-3 * rates[0], rates
+        assert held[0].theta_dot < 0.99 * offline.summary["final_hub_rate_rad_s"]
+    assert graph.codes == {spec.executable: 0 for spec in specs}, graph.codes
 
 
 def test_sling_param_sets_a_running_supervisor_and_names_what_it_refuses():
@@ -93,31 +71,22 @@ def test_sling_param_sets_a_running_supervisor_and_names_what_it_refuses():
     diagnostics show it), refused by the node (exit 2, its reason), no supervisor on
     the domain (exit 2), and what it refuses before any ROS."""
     ms = mission("lab_tabletop")
-    with ros_domain(None) as domain, tempfile.TemporaryDirectory(prefix="sling-param-") as tmp:
-        tmp = Path(tmp)
-        params = tmp / "params.yaml"
-        params.write_text(graph_params(ms, REALTIME, 1.0, specs=(SUPERVISOR,)).text())
-        procs = start_nodes((SUPERVISOR,), params, domain, tmp)
-        watcher = GraphWatcher(domain, name="param_probe")
-
-        def param(*args):
-            return subprocess.run([SLING, "param", *args, "--domain", str(domain)],
-                                  capture_output=True, text=True, timeout=60)
-        try:
-            wait(watcher, lambda: watcher.supervisor, 30.0, "the supervisor")
-            out = param("tension_trip=2.5", "tension_filter_time=0.05")
-            assert out.returncode == 0, out.stderr
-            assert out.stdout.strip() == ("sling_supervisor: tension_trip = 2.5, "
-                                          "tension_filter_time = 0.05")
-            wait(watcher, lambda: watcher.supervisor.get("tension_trip_N") == "2.5", 5.0,
-                 "the new limit in the diagnostics")
-            assert watcher.supervisor["tension_filter_time_s"] == "0.05"
-        finally:
-            watcher.close()
-            codes = stop_nodes(procs)
-        assert codes == {SUPERVISOR.executable: 0}, codes
-        out = param("tension_trip=3", "--timeout", "3")  # nobody there now
-        assert out.returncode == 2 and "no node sling_supervisor on ROS domain" in out.stderr
+    def param(*args):
+        return subprocess.run([SLING, "param", *args, "--domain", str(graph.domain)],
+                              capture_output=True, text=True, timeout=60)
+    with realtime_graph(ms, (SUPERVISOR,), name="param_probe",
+                        ready=lambda watcher: watcher.supervisor) as graph:  # it reports
+        watcher = graph.watcher
+        out = param("tension_trip=2.5", "tension_filter_time=0.05")
+        assert out.returncode == 0, out.stderr
+        assert out.stdout.strip() == ("sling_supervisor: tension_trip = 2.5, "
+                                      "tension_filter_time = 0.05")
+        wait(watcher, lambda: watcher.supervisor.get("tension_trip_N") == "2.5", 5.0,
+             "the new limit in the diagnostics")
+        assert watcher.supervisor["tension_filter_time_s"] == "0.05"
+    assert graph.codes == {SUPERVISOR.executable: 0}, graph.codes
+    out = param("tension_trip=3", "--timeout", "3")  # nobody there now
+    assert out.returncode == 2 and "no node sling_supervisor on ROS domain" in out.stderr
     for args, words in ((["final_length=2"], "KEY one of tension_warn"),
                         (["tension_trip=-5"], "tension_trip = -5: outside"),
                         (["tension_trip=null"], "give a value"),
