@@ -25,7 +25,8 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-canopen</exec_depend>
   <exec_depend>python3-can</exec_depend>
-  <!-- rosbags and numba have no rosdep key: pip installs them, at the versions setup.py pins -->
+  <exec_depend>python3-zstandard</exec_depend>
+  <!-- rosbags, mcap and numba have no rosdep key: pip installs them, at the versions setup.py pins -->
 
   <test_depend>python3-pytest</test_depend>
 

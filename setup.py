@@ -46,6 +46,9 @@ setup(
         "matplotlib==3.11.2",
         "PyYAML==6.0.4",
         "rosbags==0.11.9",
+        # MCAP files written and recovered with the library rosbag2's MCAP plugin uses
+        "mcap==1.6.0",
+        "zstandard==0.26.0",
         "numba==0.68.1",  # compiles the dynamics kernel (sling_ros/core/dynamics.py)
         # the drive layer (sling_ros/drives): CANopen over python-can; the emulator's
         # bus bridge to other processes, bound to 127.0.0.1
@@ -56,8 +59,8 @@ setup(
     extras_require={
         "test": ["pytest==9.2.0", "pytest-timeout==2.4.0", "sympy==1.14.0",
                  "colcon-common-extensions==0.3.0", "colcon-core==0.21.3",
-                 # an MCAP reader independent of rosbags, the library rosbag2's MCAP plugin uses
-                 "mcap==1.6.0", "mcap-ros2-support==0.6.0"],
+                 # decodes the MCAP files from their own schemas, independently of rosbags
+                 "mcap-ros2-support==0.6.0"],
     },
     entry_points={
         "console_scripts": ["sling = sling_ros.cli.main:main"]

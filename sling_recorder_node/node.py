@@ -4,10 +4,10 @@ into a rosbag2 bag, from the serialized messages as they arrive. Format version 
 clock (sim time under use_sim_time); offered QoS profiles and message
 definitions recorded; the resolved mission kept in the bag's custom data.
 
-The bag is closed file by file every `segment_period` seconds of wall time
-(sling_ros.recording.bag), so a SIGKILL loses at most that much, plus the ~0.1 s a
-file takes to close. SIGINT and SIGTERM first take every message that has
-arrived, then close it.
+The bag is split by duration and size, and its open file flushed every
+`flush_period` of wall time (sling_ros.recording.bag), so a SIGKILL loses at
+most that much; `sling report` (or `recording.bag.recover`) completes what it
+left. SIGINT and SIGTERM first take every message that has arrived, then close it.
 """
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from sling_ros.nodes import RECORDER
-from sling_ros.recording.bag import MISSION_KEY, SegmentedBag
+from sling_ros.recording.bag import MISSION_KEY, SplitBag
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.params import declare_checked, declare_mission
 from sling_ros.ros.runner import run_node
@@ -45,14 +45,15 @@ class RecorderNode(Node):
         self.opts = declare_checked(self, RECORDER.params)
         path = self.opts["bag_path"] or (
             f"runs/{datetime.now(timezone.utc):%Y%m%dT%H%M%SZ}-recording")
-        self.bag = SegmentedBag(Path(path), self.opts["storage"], {
-            MISSION_KEY: yaml.safe_dump(mission.to_dict(), sort_keys=False)})
+        self.bag = SplitBag(Path(path), {
+            MISSION_KEY: yaml.safe_dump(mission.to_dict(), sort_keys=False)},
+            self.opts["max_bag_duration"], self.opts["max_bag_size"])
         self.wanted = [t.strip() for t in self.opts["extra_topics"].split(",") if t.strip()]
         self.recording: dict[str, object] = {}  # resolved topic -> its subscription
         for topic, msgtype in names.TOPIC_TYPES.items():
             self.record(topic, msgtype, qos.for_topic(topic))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(self.opts["segment_period"], self.bag.rotate, clock=steady)
+        self.create_timer(self.opts["flush_period"], self.bag.flush, clock=steady)
         self.create_timer(DIAGNOSTICS_PERIOD, self.report, clock=steady)
         if self.wanted:
             self.create_timer(DISCOVERY_PERIOD, self.discover, clock=steady)
@@ -122,9 +123,6 @@ class RecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    # The bag's worker thread closes files in pure Python; a short GIL switch interval
-    # lets the subscriptions in between (receive latency p99 ~50 -> ~8 ms at 1 kHz).
-    sys.setswitchinterval(0.0005)
     return run_node(RecorderNode, args)
 
 

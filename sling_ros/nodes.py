@@ -138,13 +138,16 @@ RECORDER = NodeSpec(
     "sling_recorder_node", "sling_recorder", RECORDING, RUN_MODES,
     (Param("bag_path", "", "directory of the rosbag2 bag to write (must not exist); empty: "
            "runs/<UTC time>-recording", default="", kind=str),
-     Param("storage", "", "rosbag2 storage plugin", default="mcap", kind=str,
-           choices=("mcap", "sqlite3")),
      Param("extra_topics", "", "comma-separated topics to record besides the contract's "
            "(types found on the graph)", default="", kind=str),
-     Param("segment_period", "s", "wall time between closed bag files: a killed recorder "
-           "loses at most this much, plus the ~0.1 s a file takes to close",
-           default=1.0, low=0.0, high=3600.0)),
+     Param("max_bag_duration", "s", "a new bag file once a message is this long (on the "
+           "recorder's clock) after the file's first; 0: no split by duration",
+           default=600.0, low=0.0, low_open=False, high_open=True),
+     Param("max_bag_size", "B", "a new bag file once the file has reached this size; 0: no "
+           "split by size", default=2**30, kind=int, low=0, low_open=False, high_open=True),
+     Param("flush_period", "s", "wall time between flushes of the open file: a killed "
+           "recorder loses at most the messages of this last period", default=1.0, low=0.0,
+           high=60.0)),
     "every topic of the contract into a rosbag2 bag (MCAP)")
 
 NODES = (SIM, DRIVE, CONTROLLER, SUPERVISOR, RECORDER)

@@ -6,8 +6,10 @@ prediction; limits from that prediction unless given) with a latched trip that
 holds or aborts until reset; times the loop (state->command latency, deadline
 misses, a silent controller trips, a silent plant fails the mission); trips on a
 foreign publisher of the state or command stream (ros.guard); publishes
-/diagnostics (OK / WARN / ERROR, STALE when no new state comes) and, at the end,
-the mission summary with its outcome. Its account begins with the state the
+/sling/telemetry for every state it takes (power, energies, nominal values,
+tracking errors, latency: core.supervision.TELEMETRY), /diagnostics (OK / WARN /
+ERROR, STALE when no new state comes) and, at the end, the mission summary with
+its outcome. Its account begins with the state the
 controller's first command answers.
 """
 from __future__ import annotations
@@ -31,7 +33,7 @@ from sling_ros.core.phases import PhaseSequence, Resolution, prepare
 from sling_ros.core.safety import (LIMITS, CommandTiming, Envelope, Prediction, Protection,
                                    outcome)
 from sling_ros.core.summary import jsonable
-from sling_ros.core.supervision import MeasuredRun, MissionStart
+from sling_ros.core.supervision import MeasuredRun, MissionStart, telemetry
 from sling_ros.core.vocabulary import (ABORTED, COMPLETE, DRIVERS, LOCKSTEP, MODE_ABORT,
                                        MODE_HOLD, MODE_RUN, OUTCOME_TRIPPED, PROTECTION_TRIP,
                                        PROTECTION_WARN, WAITING)
@@ -95,6 +97,8 @@ class SupervisorNode(Node):
         self.mode_pub = self.create_publisher(String, names.SUPERVISOR_MODE, qos.LATCHED)
         self.summary_pub = self.create_publisher(String, names.SUMMARY, qos.LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
+        self.telemetry_pub = self.create_publisher(JointState, names.TELEMETRY,
+                                                   qos.stream(opts["mode"]))
         # Commands before states (the first command starts the mission's account,
         # whichever states came with it), both on the hot path (ros.runner): every
         # sample of the streams is read, none waits for a full executor turn; so is
@@ -288,8 +292,8 @@ class SupervisorNode(Node):
             self.finish()
 
     def take(self, sample) -> None:
-        """One state, at mission time, into the phase tracker, the ledger and the
-        protection."""
+        """One state, at mission time, into the phase tracker, the ledger, the
+        protection and the telemetry."""
         t, state, torque, tension = sample.t, sample.state, sample.torque, sample.tension
         if self.summary_sent or t <= self.sim_time:
             return  # after the end, or a state offered again (lockstep resend)
@@ -302,6 +306,7 @@ class SupervisorNode(Node):
                           pin=len(self.tracker.transitions) != entered)
         tracking = None if self.ever_held else (ph.name, tau)  # the prediction never held
         reason = self.protection.update(t, state, tension, tracking)
+        self.publish_telemetry(sample, ph, tau, tracking)
         if reason is not None:
             self.trip(reason)
         if self.mode != MODE_RUN and not self.hold_confirmed \
@@ -316,6 +321,15 @@ class SupervisorNode(Node):
         if (ph.name == COMPLETE and self.protection.level != PROTECTION_TRIP) \
                 or self.controller_phase == ABORTED:
             self.finish()  # a latched trip is never a completed mission
+
+    def publish_telemetry(self, sample, phase, tau: float, tracking) -> None:
+        ref = None if tracking is None else self.prediction.reference(*tracking)
+        values = telemetry(self.measured, self.setup.plan.nominal_tension,
+                           phase.nominal_angle(tau, sample.state), ref,
+                           None if ref is None else self.prediction.tracking_error(
+                               *tracking, sample.state),
+                           self.protection.filtered, self.timing.last_latency)
+        self.telemetry_pub.publish(convert.telemetry_message(sample.stamp_ns, values))
 
     def check_agreement(self, t: float, phase: str) -> None:
         ctrl = self.controller_phase

@@ -92,3 +92,65 @@ def plot_mission(series: dict, phases: list[dict], path: str | Path, title: str 
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_telemetry(t: np.ndarray, fields: dict[str, np.ndarray], phases: list[dict],
+                   path: str | Path, title: str = "") -> Path:
+    """The supervisor's recorded /sling/telemetry (core.supervision.TELEMETRY) in six
+    panels: tether angle against its nominal, tension filtered and nominal, motor
+    power, tracking errors against the offline prediction, the energy ledger, and
+    the state->command latency; phases shaded."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tt, tlabel = _time_axis(t)
+    scale = tt[1] / t[1] if len(t) > 1 and t[1] else 1.0
+    f = fields
+    kn = np.nanmax(np.abs(f["tension_nominal_N"])) > 2000
+    kw = np.nanmax(np.abs(f["power_W"])) > 2000
+    mj = np.nanmax(np.abs(f["input_energy_J"])) > 2e6
+    fig, axes = plt.subplots(3, 2, figsize=(11, 9), sharex=True)
+    for ax in axes.flat:
+        for ph in phases:
+            if math.isfinite(ph["duration_s"]) and ph["duration_s"] > 0:
+                ax.axvspan(ph["start_s"] * scale, (ph["start_s"] + ph["duration_s"]) * scale,
+                           color=PHASE_COLOURS.get(ph["name"], "#eeeeee"), lw=0)
+        ax.grid(alpha=0.3)
+    ax = axes[0, 0]
+    ax.plot(tt, np.degrees(f["tether_angle_nominal_rad"] + f["tether_angle_error_rad"]),
+            color="C0", lw=1.2, label="measured")
+    ax.plot(tt, np.degrees(f["tether_angle_nominal_rad"]), ":", color="k", lw=1.0,
+            label="nominal")
+    ax.set_ylabel("tether angle φ (deg)")
+    ax = axes[0, 1]
+    ts = 1e-3 if kn else 1.0
+    ax.plot(tt, f["tension_filtered_N"] * ts, color="C0", lw=1.2, label="filtered")
+    ax.plot(tt, f["tension_nominal_N"] * ts, ":", color="k", lw=1.0, label="nominal")
+    ax.set_ylabel("tension (kN)" if kn else "tension (N)")
+    ax = axes[1, 0]
+    ax.plot(tt, f["power_W"] * (1e-3 if kw else 1.0), color="C0", lw=1.0)
+    ax.set_ylabel("motor power (kW)" if kw else "motor power (W)")
+    ax = axes[1, 1]
+    ax.plot(tt, f["hub_rate_error_rad_s"], color="C0", lw=1.0, label="hub rate (rad/s)")
+    twin = ax.twinx()
+    twin.plot(tt, f["length_error_m"], color="C1", lw=1.0)
+    twin.set_ylabel("length error (m, orange)")
+    ax.set_ylabel("hub rate error (rad/s, blue)")
+    ax = axes[2, 0]
+    es = 1e-6 if mj else 1.0
+    for key, colour, label in (("kinetic_energy_J", "C0", "kinetic"),
+                               ("input_energy_J", "C2", "motor input"),
+                               ("braking_energy_J", "C3", "tether braking")):
+        ax.plot(tt, f[key] * es, color=colour, lw=1.2, label=label)
+    ax.set_ylabel("energy (MJ)" if mj else "energy (J)")
+    ax = axes[2, 1]
+    ax.plot(tt, f["latency_s"] * 1e3, ".", color="C0", ms=1.5)
+    ax.set_ylabel("state→command latency (ms)")
+    for ax in (axes[0, 0], axes[0, 1], axes[2, 0]):
+        ax.legend(loc="best", fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel(tlabel)
+    fig.suptitle(title, x=0.02, ha="left")
+    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -63,17 +63,24 @@ class Prediction:
                     f"(beyond {100 * HUB_HELD:g} %)")
         return None
 
-    def tracking_error(self, phase: str, tau: float, s: SlingState) -> float:
-        """max(|hub rate error| / peak hub rate, |length error| / final length) against
-        the prediction `tau` s into `phase` (after its end: its final state)."""
+    def reference(self, phase: str, tau: float) -> tuple[float, float] | None:
+        """The predicted (hub rate rad/s, tether length m) `tau` s into `phase` (after
+        its end: its final state); None for a phase the prediction never entered
+        (aborted)."""
         t = self._starts.get(phase)
         if t is None:
-            return 0.0  # a phase the prediction never entered (aborted): nothing to track
-        t += tau
-        rate = np.interp(t, self._t, self._rate)
-        length = np.interp(t, self._t, self._length)
-        return max(abs(s.theta_dot - rate) / max(abs(self.peak_hub_rate), 1e-12),
-                   abs(s.length - length) / self.final_length)
+            return None
+        return (float(np.interp(t + tau, self._t, self._rate)),
+                float(np.interp(t + tau, self._t, self._length)))
+
+    def tracking_error(self, phase: str, tau: float, s: SlingState) -> float:
+        """max(|hub rate error| / peak hub rate, |length error| / final length) against
+        the prediction `tau` s into `phase`; 0 where there is nothing to track."""
+        ref = self.reference(phase, tau)
+        if ref is None:
+            return 0.0
+        return max(abs(s.theta_dot - ref[0]) / max(abs(self.peak_hub_rate), 1e-12),
+                   abs(s.length - ref[1]) / self.final_length)
 
 
 # The limits a user may set (the supervisor's parameters of these names); the rest derived.
@@ -224,6 +231,7 @@ class CommandTiming:
                  keep: int = 10_000):
         self.deadline, self.timeout = deadline, timeout
         self.latency = LatencyHistogram()
+        self.last_latency: float | None = None  # s: of the newest state answered
         self.states = self.misses = 0
         self.last_stamp = -1  # ns: the newest state seen
         self._answered = -1  # ns: the newest state answered
@@ -237,6 +245,7 @@ class CommandTiming:
         self.states += 1
         if stamp_ns <= self._answered:  # its answer came first (separate streams): on time
             self.latency.add(0.0)
+            self.last_latency = 0.0
         else:
             self._pending.append((stamp_ns, wall))
         return True
@@ -256,6 +265,7 @@ class CommandTiming:
                 self.misses += 1  # never answered: a newer state was
         if latency is not None:
             self.latency.add(latency)
+            self.last_latency = latency
             self.misses += latency > self.deadline
         return latency
 

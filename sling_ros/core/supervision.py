@@ -108,6 +108,11 @@ class MeasuredRun:
         """The first sample, (t, state, torque, tension, KE, E_in), or None."""
         return self._kept[0] if self._kept else None
 
+    @property
+    def last(self) -> tuple | None:
+        """The newest sample, as `first`."""
+        return self._last
+
     def add(self, t: float, s: SlingState, torque: float, tension: float,
             pin: bool = False) -> None:
         """One sample at time `t` (s): the state, the hub torque held since the previous
@@ -145,3 +150,32 @@ class MeasuredRun:
         """`summary.summarize` of the measured run; each transition must fall on a
         sample that was pinned (or, with keep_all, on any sample)."""
         return summarize(self.setup, self.series(), transitions)
+
+
+# /sling/telemetry: what the supervisor derives from each measured state, in this
+# order (the contract's field list, msg_docs/interfaces.md); the unit ends the name.
+TELEMETRY = ("power_W", "kinetic_energy_J", "input_energy_J", "braking_energy_J",
+             "tension_filtered_N", "tension_nominal_N", "tether_angle_nominal_rad",
+             "tether_angle_error_rad", "hub_rate_error_rad_s", "length_error_m",
+             "tracking_error", "latency_s")
+
+
+def telemetry(measured: MeasuredRun, nominal_tension: float, nominal_angle: float,
+              reference: tuple[float, float] | None, tracking_error: float | None,
+              filtered_tension: float | None, latency: float | None) -> tuple[float, ...]:
+    """The TELEMETRY values of the newest sample in `measured`: its power and energy
+    ledger; the tension filtered as the protection judges it and the mission's
+    nominal one; the phase law's nominal tether angle and the measured one's error;
+    hub rate and length errors against the offline prediction's `reference` (rate,
+    length; None once it no longer applies: NaN) and the normalized `tracking_error`;
+    the latency (s) of the newest answered state (NaN before one). NaN marks what
+    is not known."""
+    _, s, torque, _, ke, e_in = measured.last
+    nan = float("nan")
+    rate_error, length_error = ((s.theta_dot - reference[0], s.length - reference[1])
+                                if reference is not None else (nan, nan))
+    return (torque * s.theta_dot, ke, e_in, e_in - ke,
+            nan if filtered_tension is None else filtered_tension, nominal_tension,
+            nominal_angle, s.phi - nominal_angle, rate_error, length_error,
+            nan if tracking_error is None else tracking_error,
+            nan if latency is None else latency)

@@ -155,13 +155,14 @@ class GraphWatcher:
                        # cannot be published before it would reach the bag
                        (f"{RECORDER.name} recording {state}",
                         int(report.get(names.recorded_count_key(state), 0)) >= 1),
-                       # and the latched topics, whose writers may end before a late
-                       # match: the supervisor's mode recorded, the summary's writer matched
+                       # the latched topics, whose writers may end before a late match:
+                       # the supervisor's mode recorded, the summary's writer matched;
+                       # and the telemetry, published from the first answered state on
                        (f"{RECORDER.name} recording {names.SUPERVISOR_MODE}",
                         int(report.get(names.recorded_count_key(names.SUPERVISOR_MODE), 0)) >= 1),
                        *((f"{RECORDER.name} receiving {topic}",
                           int(report.get(names.matched_publishers_key(topic), 0)) >= 1)
-                         for topic in (names.SUMMARY, names.PHASE))]
+                         for topic in (names.SUMMARY, names.PHASE, names.TELEMETRY))]
         if drivers:  # the drivers: any node but ours, or our drive node (hil)
             known = (ours - {DRIVE.name}) | {node.get_name()}
             publishers = [i for i in pubs[state] if i.node_name not in known]

@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 
 from ..core.dynamics import SlingState
 from ..core.plant import Measurement
-from ..core.supervision import Sample
+from ..core.supervision import TELEMETRY, Sample
 from ..core.timebase import nanoseconds
 from . import names
 
@@ -113,6 +113,24 @@ def _commanded(msg, interface: str, joint: str, i: int) -> float:
         return values[0]
     raise MessageError(f"command: {interface} has {len(values)} entries for {len(msg.name)} "
                        f"joints: one per joint, or only {joint}'s (packed per interface)")
+
+
+def telemetry_message(stamp_of_state: int, values) -> JointState:
+    """/sling/telemetry: a JointState used as a named vector, one entry per field of
+    `core.supervision.TELEMETRY` (name, position = the value), stamped as the state
+    it is derived from: PlotJuggler plots each by its name, Foxglove by its index."""
+    msg = JointState()
+    msg.header.stamp = Time(sec=stamp_of_state // 1_000_000_000,
+                            nanosec=stamp_of_state % 1_000_000_000)
+    msg.name = list(TELEMETRY)
+    msg.position = [float(v) for v in values]
+    return msg
+
+
+def telemetry_from_message(msg) -> tuple[int, dict[str, float]]:
+    """(stamp ns, {field: value}) of a telemetry message; fields it lacks are NaN."""
+    got = dict(zip(msg.name, msg.position))
+    return stamp_ns(msg.header.stamp), {k: float(got.get(k, math.nan)) for k in TELEMETRY}
 
 
 def status(name: str, level: bytes, message: str, values: dict) -> DiagnosticStatus:

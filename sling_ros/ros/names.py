@@ -10,6 +10,7 @@ DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/DiagnosticArray, simulator and s
 PHASE = "sling/phase"  # std_msgs/String, controller (latched)
 SUPERVISOR_MODE = "sling/supervisor/mode"  # std_msgs/String run|hold|abort, supervisor (latched)
 SUMMARY = "sling/mission_summary"  # std_msgs/String (JSON), supervisor (latched)
+TELEMETRY = "sling/telemetry"  # sensor_msgs/JointState (a named vector), supervisor
 
 START = "sling/start"  # std_srvs/Trigger, controller
 ALREADY_STARTED = "already started"  # its refusal of a second start
@@ -26,6 +27,7 @@ TOPIC_TYPES = {  # the contract's topics and their message types
     PHASE: "std_msgs/msg/String",
     SUPERVISOR_MODE: "std_msgs/msg/String",
     SUMMARY: "std_msgs/msg/String",
+    TELEMETRY: "sensor_msgs/msg/JointState",
 }
 TOPICS = tuple(TOPIC_TYPES)
 

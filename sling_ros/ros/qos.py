@@ -48,6 +48,7 @@ def for_topic(topic: str) -> QoSProfile:
     """The profile the contract offers on one of its topics."""
     from . import names
     return {names.STATE: STREAM, names.COMMAND: STREAM, names.CLOCK: STREAM,
+            names.TELEMETRY: STREAM,
             names.DIAGNOSTICS: DIAGNOSTICS, names.PHASE: LATCHED, names.SUPERVISOR_MODE: LATCHED,
             names.SUMMARY: LATCHED}[topic]
 

@@ -1,6 +1,6 @@
 """Every exit of `sling run` in drivers mode leaves the plant held, judged from
 the plant's own states after `sling run` has gone: Ctrl-C and SIGTERM to it, the
-controller killed, the drivers frozen, the --timeout. The drivers are a separate
+controller or the recorder killed, the drivers frozen, the --timeout. The drivers are a separate
 process (the simulator in realtime, whose command watchdog is the contract's);
 each test has a ROS domain of its own. The supervisor's silent-controller trip
 is widened to 0.5 s: on two loaded cores the controller stalls for 40 ms now and
@@ -15,10 +15,13 @@ import time
 
 import pytest
 
-from sling_ros.nodes import CONTROLLER
+from sling_ros.nodes import CONTROLLER, RECORDER
 from tests.conftest import mission
+from sling_ros.ros import convert, names
 from tests.processes import (Probe, assert_held, child, drivers, end, explicit_domain,
                              sling_command)
+from tests.ros.test_nodes import read_bag
+from tests.system.test_report import SLING
 
 FINAL = mission("lab_tabletop").final_length
 DEPLOYING = 0.2  # m: mid-deployment of the lab mission (0.1 -> 1 m)
@@ -106,6 +109,41 @@ def test_a_killed_controller_fails_the_run_and_the_drivers_hold(tmp_path):
         assert result["drivers_hold"]["why_not"] is None
         probe.spin_for(1.0)
         assert_held(probe.since(killed + 0.5))  # the drivers' watchdog, 30 ms after the kill
+
+
+def test_a_killed_recorder_fails_the_run_and_its_bag_is_reported_to_its_last_flush(tmp_path):
+    """The recorder SIGKILLed mid-deployment: the run fails (nothing more can be
+    recorded), the drivers hold; `sling report` completes the file it left and
+    reports the run from the states it had flushed, every state the plant sent up
+    to a flush period before the kill among them."""
+    domain = explicit_domain()
+    with drivers(tmp_path, domain), Probe(domain) as probe:
+        run = start_run(domain, "--runs-dir", str(tmp_path / "runs"))
+        try:
+            recorder = child(run, RECORDER.executable)
+            wait_deploying(probe, run)
+            subprocess.run(["kill", "-KILL", str(recorder)], check=True)
+            killed = time.monotonic()
+            code, result = finish(run)
+        finally:
+            end(run)
+        assert code == 5 and result["outcome"] == "failed", (result.get("error"), result.get("events"))
+        assert RECORDER.executable in result["error"]
+        assert result["drivers_hold"]["why_not"] is None
+        probe.spin_for(1.0)
+        assert_held(probe.since(killed + 0.5))
+    out = subprocess.run([SLING, "report", result["run_dir"], "--json", "--out",
+                          str(tmp_path / "report")], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)
+    assert report["recovered_files"] == ["bag_0.mcap"]
+    assert "did not close the bag" in (tmp_path / "report" / "summary.md").read_text()
+    flush = RECORDER.param("flush_period").default
+    recorded = {convert.stamp_ns(m.header.stamp) for topic, _, m in read_bag(result["bag_path"])
+                if topic == "/" + names.STATE}
+    must = {s.stamp_ns for wall, s in probe.states if wall < killed - flush - 0.3}
+    assert must and must <= recorded
+    assert report["summary"]["steps"] > 0
 
 
 def test_frozen_drivers_fail_the_run_within_seconds_naming_the_plant(tmp_path):

@@ -4,6 +4,7 @@ simulator's handling of bad commands."""
 from __future__ import annotations
 
 import importlib
+import json
 import math
 import os
 import subprocess
@@ -101,6 +102,14 @@ def test_msg_docs_names_exactly_what_the_nodes_declare(ros, tmp_path):
         assert (unit, allowed, meaning) == (p.unit or "—", p.range_text(), p.description)
         assert runtime == ("yes" if p.runtime else "—"), name
         assert kind == ("string" if p.kind is str else "double")
+
+
+def test_msg_docs_list_the_telemetry_fields_in_their_order():
+    from sling_ros.core.supervision import TELEMETRY
+    text = DOCS.read_text().split("## Telemetry", 1)[1].split("\n## ", 1)[0]
+    rows = [[c.strip().strip("`") for c in line.split("|")[1:-1]] for line in text.splitlines()
+            if line.startswith("| ") and line.split("|")[1].strip().isdigit()]
+    assert [(int(i), field) for i, field, _ in rows] == list(enumerate(TELEMETRY))
 
 
 @pytest.mark.parametrize("changes,words", [
@@ -305,7 +314,8 @@ def test_recorder_has_every_message_of_a_lockstep_mission(ros, tmp_path):
             ex.remove_node(node)
         spin_until(ex, lambda: rec.bag.counts["/sling/joint_states"] == sim.published - unheard
                    and rec.bag.counts["/sling/joint_commands"] == ctrl.sent
-                   and rec.bag.counts["/sling/mission_summary"] == 1)
+                   and rec.bag.counts["/sling/mission_summary"] == 1
+                   and rec.bag.counts["/sling/telemetry"] == sup.measured.samples)
     finally:
         for n in (sim, ctrl, sup, rec, op):
             n.destroy_node()  # the recorder closes its bag
@@ -320,6 +330,26 @@ def test_recorder_has_every_message_of_a_lockstep_mission(ros, tmp_path):
     assert list(states[-1].name) == list(names.STATE_JOINTS)
     summaries = [m.data for topic, _, m in messages if topic == "/sling/mission_summary"]
     assert summaries and '"outcome": "complete"' in summaries[-1]
+    # one telemetry message per state of the mission, stamped as it, derived from it
+    telemetry = [convert.telemetry_from_message(m) for topic, _, m in messages
+                 if topic == "/sling/telemetry"]
+    by_stamp = {convert.stamp_ns(m.header.stamp): m for m in states}
+    first = min(convert.stamp_ns(m.header.stamp) for m in commands)
+    assert [ns for ns, _ in telemetry] == sorted(ns for ns in by_stamp if ns >= first)
+    for ns, fields in telemetry:
+        state = by_stamp[ns]
+        assert fields["power_W"] == state.effort[0] * state.velocity[0]
+        assert fields["tether_angle_error_rad"] == pytest.approx(
+            state.position[2] - fields["tether_angle_nominal_rad"], abs=1e-12)
+    summary = json.loads(summaries[-1])
+    last = telemetry[-1][1]
+    assert last["input_energy_J"] == pytest.approx(summary["input_energy_J"], rel=1e-12)
+    assert last["braking_energy_J"] == pytest.approx(summary["tether_braking_energy_J"], rel=1e-12)
+    assert last["tension_nominal_N"] == summary["nominal_tension_N"]
+    # the latency of the newest answered state: the first is answered before the
+    # supervisor's account (and its timing) starts, so known from the third state on
+    assert all(math.isfinite(f["latency_s"]) for _, f in telemetry[2:])
+    assert max(f["tracking_error"] for _, f in telemetry) < 0.01  # lockstep follows the prediction
     import yaml
     meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())
     info = meta["rosbag2_bagfile_information"]
@@ -404,7 +434,7 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
     assert sup.measured.first[0] == pytest.approx(t0, abs=1e-6)
     assert sup.tracker.transitions[0][1] == pytest.approx(t0, abs=1e-6)
     assert sup.sim_time == pytest.approx(t0 + (sup.measured.samples - 1) * drivers.dt, abs=1e-6)
-    _, _, samples = mission_samples(tmp_path / "bag")
+    _, _, samples, _ = mission_samples(tmp_path / "bag")
     assert samples[0].t == sup.measured.first[0]  # the report starts where the supervisor did
     assert len(samples) >= sup.measured.samples
 

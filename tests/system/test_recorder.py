@@ -1,5 +1,5 @@
 """The recorder as a real process: a clean stop keeps every message, a SIGKILL
-loses at most the last segment (one second), and what it leaves reads back."""
+loses at most the last flush period (one second), and what it leaves is recovered."""
 from __future__ import annotations
 
 import json
@@ -21,12 +21,14 @@ from sling_ros.launcher.processes import ros_domain
 from sling_ros.core.dynamics import SlingState
 from sling_ros.core.plant import Measurement
 from sling_ros.nodes import RECORDER
+from sling_ros.recording.bag import recover
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.params import mission_parameters, params_file
 from tests.conftest import mission
 from tests.faults.test_exits import deploying
 from tests.processes import Probe, child, end, explicit_domain, sling_command
 from tests.ros.test_nodes import read_bag
+from tests.rosbag2_format import check_bag
 
 EXE = str(Path(sys.executable).parent / RECORDER.executable)
 STATE = Measurement(SlingState(0.0, 3.0, 0.2, 0.0, 0.5, 0.1), 0.01, 0.4, 0.03, 0.04, 0.05, 0.0)
@@ -88,18 +90,21 @@ def test_sigint_closes_the_bag_with_every_message(recorder):
     assert recorded_stamps(bag) == [s for s, _ in sent]
 
 
-def test_sigkill_loses_at_most_the_last_segment(recorder):
+@pytest.mark.parametrize("seconds", [1.3, 2.7, 3.6])  # moments, not flush boundaries
+def test_sigkill_loses_at_most_the_last_flush_period(recorder, seconds):
     pub, proc, bag = recorder
-    sent = publish_for(pub, 3.5)
+    sent = publish_for(pub, seconds)
     killed_at = time.monotonic()
     proc.kill()
     proc.wait(timeout=10)
-    got = set(recorded_stamps(bag))  # the bag reads although the recorder never closed it
-    segment = next(p.default for p in RECORDER.params if p.name == "segment_period")
-    must_have = [s for s, wall in sent if wall < killed_at - segment - 0.3]
-    assert must_have and set(must_have) <= got
-    assert len(got) >= 0.6 * len(sent)
-    assert not (set(got) - {s for s, _ in sent})
+    done = recover(bag)  # the file it was writing, completed
+    assert done.completed == [f"{bag.name}_0.mcap"] and not done.still_recording
+    got = recorded_stamps(bag)
+    flush = RECORDER.param("flush_period").default
+    must_have = [s for s, wall in sent if wall < killed_at - flush - 0.3]  # 0.3 s: delivery
+    assert must_have and set(must_have) <= set(got)
+    assert got == [s for s, _ in sent][:len(got)]  # in order, nothing missing, no stranger
+    check_bag(bag)
 
 
 def test_a_recorder_that_fell_behind_writes_all_that_was_acknowledged(recorder):

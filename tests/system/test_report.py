@@ -39,9 +39,14 @@ def test_report_equals_the_live_summary(recorded, tmp_path):
     assert got["phases"] == recorded["phases"]
     assert out["live_outcome"] == "complete" and out["supervisor_events"]
     assert out["differences"]["peak_tension_N"]["difference"] == pytest.approx(0.0, abs=1e-12)
-    for name in ("mission.png", "summary.md", "summary.json"):
+    for name in ("mission.png", "telemetry.png", "summary.md", "summary.json"):
         assert (tmp_path / name).stat().st_size > 0
     assert "| deployment |" in (tmp_path / "summary.md").read_text()
+    # the supervisor's live telemetry, one per state of the mission, drawn and summed up
+    assert out["telemetry"]["samples"] == recorded["steps"] + 1
+    assert out["telemetry"]["peak_tracking_error"] < 0.01
+    assert out["telemetry"]["latency_p99_ms"] > 0
+    assert "Live telemetry" in (tmp_path / "summary.md").read_text()
 
 
 def test_report_of_the_bag_alone(recorded, tmp_path):

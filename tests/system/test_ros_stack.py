@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sling_ros.core.config import load_mission
@@ -58,8 +59,8 @@ def test_lockstep_fig4_reproduces_the_offline_run_and_the_paper_and_is_recorded(
     # as rosbag2 reads it (its metadata rules, the MCAP library), decoded independently
     theirs = check_bag(Path(result["bag_path"]))
     assert [(t, s) for t, s, _ in theirs] == [(t, s) for t, s, _ in messages]
-    assert all(list(a.position) == list(b.position) for (_, _, a), (_, _, b)
-               in zip(messages, theirs) if hasattr(a, "position"))
+    assert all(np.array_equal(a.position, b.position, equal_nan=True)  # telemetry has NaN
+               for (_, _, a), (_, _, b) in zip(messages, theirs) if hasattr(a, "position"))
     clocks = {m.clock.sec * 10**9 + m.clock.nanosec for topic, _, m in messages if topic == "/clock"}
     # one /clock per state, none lost (the stop may fall between a /clock and its state)
     assert stamps <= clocks <= stamps | {max(clocks)}

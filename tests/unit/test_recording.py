@@ -1,15 +1,23 @@
-"""The segmented bag writer (no ROS graph): what it writes reads back with rosbags
-and, as rosbag2 Jazzy would read it, with the independent MCAP reader."""
+"""The bag writer and its recovery (no ROS graph): what it writes reads back with
+rosbags and, as rosbag2 Jazzy would read it, with the mcap library; what a
+SIGKILL leaves is recovered to the last flush."""
 from __future__ import annotations
 
+import random
+import select
+import signal
+import subprocess
+import sys
+import textwrap
 import time
 
 import numpy as np
 import pytest
 import yaml
+from mcap.reader import NonSeekingReader, make_reader
 from rosbags.highlevel import AnyReader
 
-from sling_ros.recording.bag import TYPESTORE, RecordingError, SegmentedBag
+from sling_ros.recording.bag import TYPESTORE, RecordingError, SplitBag, recover
 from tests.rosbag2_format import FormatError, check_bag, check_metadata
 
 JointState = TYPESTORE.types["sensor_msgs/msg/JointState"]
@@ -17,6 +25,7 @@ Header = TYPESTORE.types["std_msgs/msg/Header"]
 Time = TYPESTORE.types["builtin_interfaces/msg/Time"]
 STRING = TYPESTORE.types["std_msgs/msg/String"]
 STATE = "/sling/joint_states"
+MISSION = {"sling.mission": "scenario: A\n"}
 
 
 def joint_state(k: int) -> bytes:
@@ -25,8 +34,8 @@ def joint_state(k: int) -> bytes:
     return TYPESTORE.serialize_cdr(msg, "sensor_msgs/msg/JointState")
 
 
-def new_bag(path, **kw) -> SegmentedBag:
-    bag = SegmentedBag(path, custom_data={"sling.mission": "scenario: A\n"}, **kw)
+def new_bag(path, **kw) -> SplitBag:
+    bag = SplitBag(path, MISSION, **kw)
     bag.add_topic(STATE, "sensor_msgs/msg/JointState")
     return bag
 
@@ -36,16 +45,18 @@ def read(path):
         return [(c.topic, t, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages()]
 
 
-def test_segments_read_back_in_order_as_rosbag2_reads_them(tmp_path):
-    bag = new_bag(tmp_path / "bag")
+def files(path) -> list[str]:
+    return sorted(p.name for p in path.iterdir())
+
+
+def test_split_by_duration_reads_back_in_order_as_rosbag2_reads_it(tmp_path):
+    bag = new_bag(tmp_path / "bag", max_duration=10.0)
     for k in range(30):
         bag.write(STATE, k * 10**9, joint_state(k))
-        if k % 10 == 9:
-            bag.rotate()
-    bag.rotate()  # nothing new: no empty file
+        bag.flush()
+    bag.flush()  # nothing new: nothing happens
     bag.close()
-    assert sorted(p.name for p in (tmp_path / "bag").iterdir()) == [
-        "bag_0.mcap", "bag_1.mcap", "bag_2.mcap", "metadata.yaml"]
+    assert files(tmp_path / "bag") == ["bag_0.mcap", "bag_1.mcap", "bag_2.mcap", "metadata.yaml"]
     ours = read(tmp_path / "bag")
     assert [t for _, t, _ in ours] == [k * 10**9 for k in range(30)]
     assert [m.header.stamp.sec for _, _, m in ours] == list(range(30))
@@ -54,12 +65,33 @@ def test_segments_read_back_in_order_as_rosbag2_reads_them(tmp_path):
     for (_, _, a), (_, _, b) in zip(ours, theirs):  # the same values by both decoders
         assert (list(a.name), list(a.position), list(a.velocity), list(a.effort)) == (
             list(b.name), list(b.position), list(b.velocity), list(b.effort))
+    info = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())
+    assert [f["message_count"] for f in info["rosbag2_bagfile_information"]["files"]] == [10] * 3
+    assert info["rosbag2_bagfile_information"]["custom_data"] == MISSION
 
 
-def test_a_topic_added_later_is_in_the_following_segments(tmp_path):
-    bag = new_bag(tmp_path / "bag")
+def test_split_by_size_keeps_files_near_the_limit(tmp_path):
+    limit = 3000
+    bag = new_bag(tmp_path / "bag", max_size=limit)
+    for k in range(200):
+        bag.write(STATE, k, joint_state(k))
+        if k % 5 == 4:
+            bag.flush()
+    bag.close()
+    mcaps = sorted((tmp_path / "bag").glob("*.mcap"), key=lambda p: int(p.stem.split("_")[1]))
+    assert len(mcaps) > 3
+    for path in mcaps[:-1]:  # a file ends at the first write that finds it at the limit:
+        with path.open("rb") as stream:  # its last chunk began below the limit, ended past it
+            last = max(make_reader(stream).get_summary().chunk_indexes,
+                       key=lambda c: c.chunk_start_offset)
+        assert last.chunk_start_offset < limit <= (
+            last.chunk_start_offset + last.chunk_length + last.message_index_length), path.name
+    assert [t for _, t, _ in check_bag(tmp_path / "bag")] == list(range(200))
+
+
+def test_a_topic_added_later_is_in_the_following_messages(tmp_path):
+    bag = new_bag(tmp_path / "bag", max_duration=1e-9)
     bag.write(STATE, 1, joint_state(1))
-    bag.rotate()
     bag.add_topic("/sling/phase", "std_msgs/msg/String")
     bag.write("/sling/phase", 2, TYPESTORE.serialize_cdr(STRING("deployment"), "std_msgs/msg/String"))
     bag.write(STATE, 3, joint_state(3))
@@ -74,96 +106,118 @@ def test_an_empty_recording_is_still_a_bag(tmp_path):
     assert check_bag(tmp_path / "bag") == [] and read(tmp_path / "bag") == []
 
 
-def test_sqlite3_storage(tmp_path):
-    bag = new_bag(tmp_path / "bag", storage="sqlite3")
-    bag.write(STATE, 5, joint_state(5))
-    bag.rotate()
-    bag.write(STATE, 6, joint_state(6))
-    bag.close()
-    assert [t for _, t, _ in read(tmp_path / "bag")] == [5, 6]
+def abandon(bag: SplitBag) -> None:
+    """What a SIGKILL does to the writer: its file descriptor closed, nothing more
+    written (the messages since the last flush are in the writer's own buffers)."""
+    bag._file.stream.close()
+
+
+def test_recover_completes_the_file_left_open_up_to_its_last_flush(tmp_path):
+    bag = new_bag(tmp_path / "bag", max_duration=6.0)
+    for k in range(12):
+        bag.write(STATE, k * 10**9, joint_state(k))
+        if k == 8:
+            bag.flush()
+    abandon(bag)  # bag_0 finished (0..5), bag_1 open: 6..8 flushed, 9..11 not
+    before = read(tmp_path / "bag")  # what metadata.yaml lists reads as it is
+    assert [t for _, t, _ in before] == [k * 10**9 for k in range(6)]
+    with (tmp_path / "bag" / "bag_1.mcap").open("rb") as stream:  # the mcap library reads
+        got = []                                                  # the unfinished file
+        with pytest.raises(Exception):
+            for _, _, message in NonSeekingReader(stream).iter_messages(log_time_order=False):
+                got.append(message.log_time)
+    assert got == [k * 10**9 for k in range(6, 9)]
+    done = recover(tmp_path / "bag")
+    assert done.completed == ["bag_1.mcap"] and done.messages == 3
+    assert [t for _, t, _ in read(tmp_path / "bag")] == [k * 10**9 for k in range(9)]
+    assert [t for _, t, _ in check_bag(tmp_path / "bag")] == [k * 10**9 for k in range(9)]
     info = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())
-    check_metadata(info["rosbag2_bagfile_information"])
-    assert info["rosbag2_bagfile_information"]["relative_file_paths"] == ["bag_0.db3", "bag_1.db3"]
+    assert info["rosbag2_bagfile_information"]["custom_data"] == MISSION
+    assert not recover(tmp_path / "bag")  # nothing more to do
+    assert files(tmp_path / "bag") == ["bag_0.mcap", "bag_1.mcap", "metadata.yaml"]
 
 
-def test_closed_segments_read_while_the_bag_is_still_open(tmp_path):
-    """What a SIGKILL leaves: every segment handed over, none of the open one."""
-    bag = new_bag(tmp_path / "bag")
-    bag.write(STATE, 1, joint_state(1))
-    bag.rotate()
-    bag.write(STATE, 2, joint_state(2))  # the open segment
-    deadline = time.monotonic() + 10.0
-    while not (tmp_path / "bag" / "metadata.yaml").exists():
-        assert time.monotonic() < deadline, "the first segment was never closed"
-        time.sleep(0.01)
-    assert [t for _, t, _ in read(tmp_path / "bag")] == [1]
-    assert [t for _, t, _ in check_bag(tmp_path / "bag")] == [1]
+def test_recover_completes_a_file_killed_while_it_was_being_finished(tmp_path):
+    """Killed while writing a file's summary, before metadata.yaml listed it: every
+    message is in its data section; the summary's repeated records are not taken
+    twice."""
+    bag = new_bag(tmp_path / "bag", max_duration=5.0)
+    for k in range(8):
+        bag.write(STATE, k * 10**9, joint_state(k))
     bag.close()
-    assert [t for _, t, _ in read(tmp_path / "bag")] == [1, 2]
+    listed = [bag.files[0].entry()]  # what metadata.yaml said before the last file ended
+    last = tmp_path / "bag" / "bag_1.mcap"
+    last.write_bytes(last.read_bytes()[:-60])  # the footer and the end of the summary cut
+    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())
+    info = meta["rosbag2_bagfile_information"]
+    info.update(files=listed, relative_file_paths=["bag_0.mcap"])
+    (tmp_path / "bag" / "metadata.yaml").write_text(yaml.safe_dump(meta))
+    assert recover(tmp_path / "bag").completed == ["bag_1.mcap"]
+    assert [t for _, t, _ in check_bag(tmp_path / "bag")] == [k * 10**9 for k in range(8)]
 
 
-class Interrupt:
-    """Raise KeyboardInterrupt (what SIGINT does) at the n-th call of a wrapped method."""
-
-    def __init__(self, monkeypatch, target, name, before: bool):
-        self.original, self.before = getattr(target, name), before
-        self.undo = lambda: monkeypatch.setattr(target, name, self.original)
-        monkeypatch.setattr(target, name, self)
-
-    def __call__(self, *args):
-        self.undo()
-        if self.before:
-            raise KeyboardInterrupt
-        self.original(*args)
-        raise KeyboardInterrupt
-
-
-@pytest.mark.parametrize("where,before", [
-    ("_hand_over_written", True), ("_hand_over_written", False), ("_take_index", True)])
-def test_an_interrupted_rotation_loses_nothing(tmp_path, monkeypatch, where, before):
-    """A SIGINT (KeyboardInterrupt) may land anywhere in `rotate`, from the recorder's
-    timer: before the old segment is handed over, after it, or before the next spare
-    is asked for; and a topic may be added while the spare was opening."""
-    bag = new_bag(tmp_path / "bag")
-    bag.write(STATE, 1, joint_state(1))
-    bag._spare.result()  # opened (on the worker) before the next topic is added
-    bag.add_topic("/sling/phase", "std_msgs/msg/String")  # the spare lacks it
-    Interrupt(monkeypatch, bag, where, before)
-    with pytest.raises(KeyboardInterrupt):
-        bag.rotate()
-    bag.write("/sling/phase", 2, TYPESTORE.serialize_cdr(STRING("deployment"), "std_msgs/msg/String"))
-    bag.write(STATE, 3, joint_state(3))
-    bag.rotate()  # the next rotation completes the interrupted one
-    bag.write(STATE, 4, joint_state(4))
+def test_recover_leaves_a_file_a_live_writer_holds(tmp_path):
+    bag = new_bag(tmp_path / "bag", max_duration=1.0)
+    bag.write(STATE, 0, joint_state(0))
+    bag.write(STATE, 2 * 10**9, joint_state(2))  # bag_0 finished, bag_1 being written
+    bag.flush()
+    listed = (tmp_path / "bag" / "metadata.yaml").read_text()
+    done = recover(tmp_path / "bag")
+    assert done.still_recording == ["bag_1.mcap"] and not done.completed
+    assert (tmp_path / "bag" / "metadata.yaml").read_text() == listed  # the writer's own
     bag.close()
-    bag.close()  # again: nothing happens
-    assert [t for _, t, _ in check_bag(tmp_path / "bag")] == [1, 2, 3, 4]
-    assert not list((tmp_path / "bag").glob(".segment_*"))  # no unfinished segment left
+    assert [t for _, t, _ in check_bag(tmp_path / "bag")] == [0, 2 * 10**9]
 
 
-def test_a_failed_close_is_raised_at_the_next_rotation(tmp_path, monkeypatch):
-    bag = new_bag(tmp_path / "bag")
-    bag.write(STATE, 1, joint_state(1))
+WRITER = textwrap.dedent("""
+    import sys, time
+    from tests.unit.test_recording import STATE, joint_state, new_bag
+    bag = new_bag(sys.argv[1], max_duration=0.25)
+    k, flushed = 0, time.monotonic()
+    while True:
+        bag.write(STATE, k * 1_000_000, joint_state(k))
+        k += 1
+        if time.monotonic() - flushed > 0.1:
+            bag.flush()
+            flushed = time.monotonic()
+            print(k, flush=True)  # every message before the k-th is in the kernel's hands
+        time.sleep(0.0005)
+""")
 
-    def full_disk(segment):
-        raise OSError(28, "No space left on device")
-    monkeypatch.setattr(bag, "_finish", full_disk)
-    bag.rotate()
-    bag.write(STATE, 2, joint_state(2))
-    deadline = time.monotonic() + 10.0
-    while not all(f.done() for f in bag._tasks):
-        assert time.monotonic() < deadline
-        time.sleep(0.01)
-    with pytest.raises(RecordingError, match="No space left on device"):
-        bag.rotate()
+
+def test_sigkill_at_random_moments_loses_only_what_came_after_the_last_flush(tmp_path):
+    """A writer at ~1 kHz, splitting every 0.25 s of stamps and flushing every
+    0.1 s, killed at random moments (a split, a flush, a chunk half written):
+    the recovered bag holds every message up to the last flush it announced, in
+    order, and nothing else."""
+    rng = random.Random(20261218)
+    for attempt in range(6):
+        path = tmp_path / f"bag{attempt}"
+        proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path)],
+                                stdout=subprocess.PIPE, text=True)
+        try:
+            ready, _, _ = select.select([proc.stdout], [], [], 30.0)  # started: its first flush
+            assert ready, "the writer never flushed"
+            time.sleep(rng.uniform(0.0, 1.0))
+            proc.send_signal(signal.SIGKILL)
+            out, _ = proc.communicate(timeout=10)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        announced = int(out.split()[-1])
+        recover(path)
+        got = [t for _, t, _ in check_bag(path)]
+        assert announced > 0 and len(got) >= announced, (attempt, announced, len(got))
+        assert got == [k * 1_000_000 for k in range(len(got))]  # a prefix: no gap, no stranger
+        assert [t for _, t, _ in read(path)] == got
 
 
 def test_bad_requests_are_refused_with_the_reason(tmp_path):
     (tmp_path / "taken").mkdir()
     with pytest.raises(RecordingError, match="exists already"):
-        SegmentedBag(tmp_path / "taken")
-    with pytest.raises(RecordingError, match="storage 'zip'"):
-        SegmentedBag(tmp_path / "other", storage="zip")
+        SplitBag(tmp_path / "taken")
+    with pytest.raises(RecordingError, match="no metadata.yaml"):
+        recover(tmp_path / "taken")
 
 
 def test_the_format_checker_rejects_what_rosbag2_would():
