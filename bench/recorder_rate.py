@@ -30,7 +30,7 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=600.0)
     parser.add_argument("--max-bag-duration", type=float, default=None,
                         help="the recorder's split by duration (s); default: its own")
-    parser.add_argument("--max-bag-size", type=int, default=None,
+    parser.add_argument("--max-bag-size", type=float, default=None,
                         help="the recorder's split by size (bytes); default: its own")
     parser.add_argument("--domain", type=int, default=96)
     parser.add_argument("--json", action="store_true")

@@ -18,11 +18,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from sling_ros.core.controller import MissionController
+from sling_ros.core.controller import MissionController, StateAnswerer
 from sling_ros.core.phases import Resolution, prepare
 from sling_ros.core.simulate import warm_up
 from sling_ros.core.timebase import nanoseconds
-from sling_ros.core.vocabulary import DRIVERS, MODE_ABORT, MODE_HOLD, MODE_RUN, WAITING
+from sling_ros.core.vocabulary import DRIVERS, WAITING
 from sling_ros.nodes import CONTROLLER, SIM
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.guard import PublisherGuard
@@ -39,20 +39,17 @@ class ControlNode(Node):
         opts = declare_checked(self, SPEC.params)
         self.mode_of_run = mode = opts["mode"]
         setup = prepare(self.mission)
-        self.controller = MissionController(setup, Resolution(opts["length_resolution"],
-                                                              opts["rate_resolution"]))
+        controller = MissionController(setup, Resolution(opts["length_resolution"],
+                                                         opts["rate_resolution"]))
         warm_up(setup)  # the compiled kernel loaded before the start, not on the clock
         self.started = False
-        self.mode = MODE_RUN
-        self.modes_heard = 0  # the supervisor's mode messages (repeated every 0.05 s)
         # A gap between answered states longer than the command timeout (in sim time)
         # means this controller stalled (or the plant did): the supervisor may have
         # tripped meanwhile, its hold not here yet. Hold until its next mode message.
         dt = self.mission.control_period
         gap = opts["command_timeout"] * opts["real_time_factor"] if opts["command_timeout"] \
             else 3.0 * dt
-        self.stall_gap_ns = nanoseconds(gap)
-        self.stalled_at: int | None = None  # modes_heard when a stall was found
+        self.loop = StateAnswerer(controller, nanoseconds(gap))
         self.announced = None
         self.sent = 0  # commands published
         self.cmd_pub = self.create_publisher(JointState, names.COMMAND, qos.stream(mode))
@@ -65,7 +62,6 @@ class ControlNode(Node):
         self.create_service(Trigger, names.START, self.on_start)
         # the plant: the simulator, or in drivers mode the node publishing states at the start
         self.plant = PublisherGuard(self, names.STATE, None if mode == DRIVERS else {SIM.name})
-        self.last_stamp = -1  # ns: the newest state answered
         self.announce(WAITING)
 
     def announce(self, phase: str) -> None:
@@ -97,8 +93,7 @@ class ControlNode(Node):
         return response
 
     def on_mode(self, msg: String) -> None:
-        self.mode = msg.data
-        self.modes_heard += 1
+        self.loop.hear_mode(msg.data)
 
     def on_state(self, msg: JointState) -> None:
         if not self.started:
@@ -113,25 +108,12 @@ class ControlNode(Node):
             self.get_logger().error(f"state ignored, no command sent: {self.plant.describe()}",
                                     throttle_duration_sec=1.0)
             return
-        if sample.stamp_ns < self.last_stamp:
-            self.get_logger().error(f"state ignored: stamped {sample.stamp_ns / 1e9:.9f} s, "
-                                    "before the last answered one", throttle_duration_sec=1.0)
+        cmd, note = self.loop.answer(sample)
+        if note:
+            log = self.get_logger().warn if cmd else self.get_logger().error
+            log(note, throttle_duration_sec=1.0)
+        if cmd is None:
             return
-        if self.last_stamp >= 0 and sample.stamp_ns - self.last_stamp > self.stall_gap_ns:
-            self.stalled_at = self.modes_heard
-            self.get_logger().warn(f"{(sample.stamp_ns - self.last_stamp) / 1e9:.3g} s since the "
-                                   "last answered state: holding until the supervisor's next mode")
-        self.last_stamp = sample.stamp_ns
-        if self.stalled_at is not None and self.modes_heard > self.stalled_at:
-            self.stalled_at = None  # the supervisor has spoken since
-        ctrl, t = self.controller, sample.t
-        if self.mode == MODE_ABORT:
-            ctrl.abort(t)
-        elif self.mode == MODE_HOLD or self.stalled_at is not None:
-            ctrl.hold(t)
-        else:
-            ctrl.resume(t)
-        cmd = ctrl.command(t, sample.state)
         self.cmd_pub.publish(convert.command_message(msg.header.stamp, cmd.torque, cmd.winch_rate))
         self.sent += 1
         self.announce(cmd.phase)

@@ -5,6 +5,7 @@
                    [--extend SECONDS] [--plot FILE.png] [--csv FILE]
     sling run      --config FILE [--set key=value]... [--json] [--mode lockstep|realtime]
     sling report   [RUN_OR_BAG] [--out DIR] [--compare] [--json]
+    sling replay   RUN_OR_BAG [--config FILE] [--set key=value]... [--tolerance X] [--ros]
     sling params   --config FILE [--set key=value]...    (a ROS params file)
     sling emulate  --config FILE --rig FILE
     sling param    KEY=VALUE... --domain ID   (the supervisor's limits, while it runs)
@@ -352,6 +353,54 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_replay(args) -> int:
+    import yaml
+
+    from ..nodes import CONTROLLER
+    from ..recording.reader import read_run
+    from ..recording.replay import ControllerSettings, in_process, replay
+    from .report import locate
+    if not args.tolerance >= 0.0:
+        raise SlingError(f"--tolerance {args.tolerance}: must be a number >= 0")
+    if args.set and not args.config:
+        raise SlingError("--set changes the mission of --config: give --config FILE too")
+    bag, run_dir = locate(Path(args.run))
+    run = read_run(bag)
+    mission = load(args) if args.config else run.mission
+    params = run_dir / "params.yaml" if run_dir else None
+    controller = {}
+    if params is not None and params.is_file():  # the controller's parameters of the run
+        block = yaml.safe_load(params.read_text()).get(CONTROLLER.name) or {}
+        controller = block.get("ros__parameters") or {}
+    if args.ros:
+        from ..launcher.replay import controller_over_ros
+        with controller_over_ros(mission, controller) as loop:
+            result = replay(run, loop, args.tolerance)
+    else:
+        result = replay(run, in_process(mission, ControllerSettings.of(mission, controller)),
+                        args.tolerance)
+    result.update(bag_path=str(bag), mission="the bag's" if not args.config else args.config,
+                  controller="the controller node over ROS" if args.ros
+                  else "the controller's loop in process")
+    if args.json:
+        print_json(result)
+    else:
+        print(f"Replay of {bag} with {result['mission']} mission, {result['controller']}: "
+              f"{result['compared']} commands compared; tolerance {args.tolerance:g} x each "
+              "channel's peak")
+        print(f"  {'channel':<12}{'peak recorded':>16}{'max |diff|':>14}{'relative':>11}"
+              f"{'at t (s)':>12}{'RMS':>12}{'beyond':>8}")
+        for name, c in result["channels"].items():
+            at = "—" if c["at_t_s"] is None else f"{c['at_t_s']:.6g}"
+            print(f"  {name:<12}{c['peak_recorded']:>12.6g} {c['unit']:<4}"
+                  f"{c['max_abs_difference']:>13.3g}{c['max_rel_difference']:>11.3g}{at:>12}"
+                  f"{c['rms_difference']:>12.3g}{c['beyond_tolerance']:>8}")
+        print(f"  states the recording left unanswered: {result['unanswered_in_recording']}; "
+              f"answered then, refused now: {result['refused_in_replay']}")
+        print("  within tolerance" if result["within_tolerance"] else "  DIFFERS")
+    return 0 if result["within_tolerance"] else 1
+
+
 def cmd_params(args) -> int:
     """The ROS params file of a mission (every node, every key resolved)."""
     from ..launcher.processes import graph, graph_params
@@ -488,6 +537,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="overlay the offline prediction and report the differences")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_report)
+    p = command("replay", "feed a recorded run's states to the controller and compare its "
+                          "commands with the recorded ones, sample by sample",
+                epilog="exit codes: 0 every command within the tolerance, 1 beyond it (or a "
+                       "state answered then is refused now, or nothing to compare), 2 bad "
+                       "input (named on stderr)")
+    p.add_argument("run", metavar="RUN_OR_BAG", help="a run directory or a bag")
+    p.add_argument("--config", metavar="FILE",
+                   help="the mission to replay with (default: the one in the bag)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="with --config: override one mission key (repeatable)")
+    p.add_argument("--tolerance", type=float, default=1e-9, metavar="X",
+                   help="a difference counts beyond X times the channel's peak |command|")
+    p.add_argument("--ros", action="store_true",
+                   help="through the controller node itself, in its own process on a ROS "
+                        "domain of its own, each state waiting for its command (default: its "
+                        "loop in this process)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_replay)
     p = command("params", "print the ROS params file of a mission (YAML, for ros2 run and "
                           "launch)")
     _mission_args(p, json=False)  # YAML only: JSON has no infinity, the unlimited limits

@@ -13,6 +13,8 @@ from .dynamics import SlingState, hub_swing_frequency, hub_torque_for
 from .phases import (EXACT, HubProfile, MissionSetup, PhaseSequence, Resolution, WinchSchedule,
                      prepare)
 from .plant import predict_rate
+from .supervision import Sample
+from .vocabulary import MODE_ABORT, MODE_HOLD, MODE_RUN
 
 # Fraction of a tracking error (hub rate, tether length) removed per control period,
 # on top of the schedule's feedforward. Deadbeat (1) would ring once commands arrive a
@@ -101,6 +103,55 @@ class MissionController(PhaseSequence):
         swing = hub_swing_frequency(m, r, inertia, s.length, max(s.theta_dot, 1e-12))
         reach = self.dt * torque / whole + torque / (inertia * swing)
         return s.theta_dot + min(reach, self.dt * torque / inertia) >= cap
+
+
+class Answer(NamedTuple):
+    command: Command | None  # None: the state is not answered
+    note: str | None  # why not; or, with a command, a warning
+
+
+class StateAnswerer:
+    """The control node's loop without ROS, which `sling replay` runs on recorded
+    states: the supervisor's mode applied (hold: the safe hold; abort: for good);
+    states answered in non-decreasing stamp order; after a gap of more than
+    `stall_gap_ns` between answered states (a stall of this loop's or the plant's:
+    the supervisor may have tripped meanwhile, its hold not heard yet) held until the
+    supervisor's next mode message."""
+
+    def __init__(self, controller: MissionController, stall_gap_ns: int):
+        self.controller = controller
+        self.stall_gap_ns = stall_gap_ns
+        self.mode = MODE_RUN
+        self.modes_heard = 0
+        self.stalled_at: int | None = None  # modes_heard when a stall was found
+        self.last_stamp = -1  # ns: the newest state answered
+
+    def hear_mode(self, mode: str) -> None:
+        self.mode = mode
+        self.modes_heard += 1
+
+    def answer(self, sample: Sample) -> Answer:
+        """The command answering a measured state (at its time on the plant's clock)."""
+        stamp_ns, t = sample.stamp_ns, sample.t
+        if stamp_ns < self.last_stamp:
+            return Answer(None, f"state ignored: stamped {stamp_ns / 1e9:.9f} s, before the "
+                          "last answered one")
+        note = None
+        if self.last_stamp >= 0 and stamp_ns - self.last_stamp > self.stall_gap_ns:
+            self.stalled_at = self.modes_heard
+            note = (f"{(stamp_ns - self.last_stamp) / 1e9:.3g} s since the last answered "
+                    "state: holding until the supervisor's next mode")
+        self.last_stamp = stamp_ns
+        if self.stalled_at is not None and self.modes_heard > self.stalled_at:
+            self.stalled_at = None  # the supervisor has spoken since
+        ctrl = self.controller
+        if self.mode == MODE_ABORT:
+            ctrl.abort(t)
+        elif self.mode == MODE_HOLD or self.stalled_at is not None:
+            ctrl.hold(t)
+        else:
+            ctrl.resume(t)
+        return Answer(ctrl.command(t, sample.state), note)
 
 
 class HubRateControl:

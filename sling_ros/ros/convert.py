@@ -28,8 +28,7 @@ class MessageError(ValueError):
 
 
 def stamp(t: float) -> Time:
-    ns = nanoseconds(t)
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    return _time(nanoseconds(t))
 
 
 def stamp_ns(msg_stamp: Time) -> int:
@@ -45,13 +44,25 @@ def received_at(info: dict) -> float:
 
 
 def state_message(t: float, m: Measurement) -> JointState:
-    s = m.state
+    return _state(stamp(t), m.state, m.torque, m.tension)
+
+
+def sample_message(sample: Sample) -> JointState:
+    """A measured sample as the state message it came in (its stamp exact)."""
+    return _state(_time(sample.stamp_ns), sample.state, sample.torque, sample.tension)
+
+
+def _time(ns: int) -> Time:
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _state(at: Time, s: SlingState, torque: float, tension: float) -> JointState:
     msg = JointState()
-    msg.header.stamp = stamp(t)
+    msg.header.stamp = at
     msg.name = list(names.STATE_JOINTS)
     msg.position = [s.theta, s.length, s.phi]
     msg.velocity = [s.theta_dot, s.length_rate, s.phi_dot]
-    msg.effort = [m.torque, m.tension, 0.0]
+    msg.effort = [torque, tension, 0.0]
     return msg
 
 
@@ -120,8 +131,7 @@ def telemetry_message(stamp_of_state: int, values) -> JointState:
     `core.supervision.TELEMETRY` (name, position = the value), stamped as the state
     it is derived from: PlotJuggler plots each by its name, Foxglove by its index."""
     msg = JointState()
-    msg.header.stamp = Time(sec=stamp_of_state // 1_000_000_000,
-                            nanosec=stamp_of_state % 1_000_000_000)
+    msg.header.stamp = _time(stamp_of_state)
     msg.name = list(TELEMETRY)
     msg.position = [float(v) for v in values]
     return msg

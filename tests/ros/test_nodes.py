@@ -428,7 +428,7 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
             n.destroy_node()  # the recorder closes its bag
     start = drivers.commands[0]
     assert start > drivers.stamps[0] + 20 * drivers.dt  # the drivers ran before the start
-    assert ctrl.controller.transitions[0][1] == pytest.approx(start, abs=1e-6)  # stamps
+    assert ctrl.loop.controller.transitions[0][1] == pytest.approx(start, abs=1e-6)  # stamps
     # the supervisor's and the report's account: mission time from the answered state
     t0 = prepare(ms).initial.time
     assert sup.measured.first[0] == pytest.approx(t0, abs=1e-6)

@@ -1,4 +1,5 @@
-"""`sling report` on a recorded run: its numbers equal the live summary; bad
+"""`sling report` and `sling replay` on a recorded run: the report equals the live
+summary, the replay reproduces every command and finds a changed controller; bad
 input (an empty directory, a non-bag file, a truncated bag) fails clearly."""
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import pytest
 from tests.system.test_ros_stack import sling_run
 
 SLING = str(Path(sys.executable).parent / "sling")
+CONFIG = str(Path(__file__).resolve().parents[2] / "config" / "lab_tabletop.yaml")
 
 
 @pytest.fixture(scope="module")
@@ -73,3 +75,62 @@ def test_report_refuses_a_truncated_bag(recorded, tmp_path):
     segment.write_bytes(segment.read_bytes()[: segment.stat().st_size // 2])
     out = report(bag, check=False)
     assert out.returncode == 2 and "cannot read the bag" in out.stderr, out.stderr
+
+
+def replay(*args):
+    return subprocess.run([SLING, "replay", *map(str, args)], capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_replay_of_a_run_reproduces_every_recorded_command(recorded):
+    out = replay(recorded["run_dir"], "--json")
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert result["within_tolerance"] and result["refused_in_replay"] == 0
+    # every state of the mission and the hold after it, but maybe the last (the run
+    # stopped before its answer)
+    assert result["compared"] > recorded["steps"] and result["unanswered_in_recording"] <= 1
+    for channel in result["channels"].values():  # the same code on the same states
+        assert channel["max_abs_difference"] == 0.0 and channel["beyond_tolerance"] == 0
+        assert channel["peak_recorded"] > 0
+
+
+def test_replay_with_a_changed_controller_fails_naming_where_it_differs(recorded):
+    """The angle ramp changed (beta 0.5 -> 0.6): the commands agree until the ramp
+    began in the recorded run, at half the length, and differ after."""
+    out = replay(recorded["run_dir"], "--config", CONFIG, "--set",
+                 "beta=0.6", "--json")
+    assert out.returncode == 1, out.stderr
+    result = json.loads(out.stdout)
+    rate = result["channels"]["winch_rate"]
+    assert not result["within_tolerance"] and rate["beyond_tolerance"] > 0
+    deployment = next(p for p in recorded["phases"] if p["name"] == "deployment")
+    assert deployment["start_s"] < rate["at_t_s"]
+    text = replay(recorded["run_dir"], "--config", CONFIG, "--set",
+                  "beta=0.6")
+    assert text.returncode == 1 and "DIFFERS" in text.stdout and "winch_rate" in text.stdout
+
+
+def test_replay_through_the_controller_node_over_ros_equals_the_one_in_process(recorded):
+    """The executable itself, on a ROS domain of its own, each state waiting for its
+    command: the same commands as its loop in process, with the run's mission and
+    with a changed one."""
+    for changed in ([], ["--config", CONFIG, "--set", "beta=0.6"]):
+        local = json.loads(replay(recorded["run_dir"], "--json", *changed).stdout)
+        out = replay(recorded["run_dir"], "--json", "--ros", *changed)
+        assert out.returncode == (1 if changed else 0), out.stderr
+        ros = json.loads(out.stdout)
+        assert ros["controller"] == "the controller node over ROS"
+        assert ros["channels"] == local["channels"] and ros["compared"] == local["compared"]
+        assert ros["refused_in_replay"] == 0
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--tolerance", "-1"], ["--tolerance -1", ">= 0"]),
+    (["--set", "beta=0.6"], ["--set", "--config"]),
+])
+def test_replay_refuses_bad_options(recorded, args, words):
+    out = replay(recorded["run_dir"], *args)
+    assert out.returncode == 2 and out.stdout == ""
+    for w in words:
+        assert w in out.stderr, out.stderr

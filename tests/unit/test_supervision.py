@@ -136,3 +136,32 @@ def test_the_mission_starts_at_the_first_answered_state_on_any_clock():
             later = start.add(Sample(stamps[5], stamps[5] / 1e9, state, 0.0, 1.0))
             assert [s.t for s in later] == [pytest.approx(t0 + 2 * dt, abs=1e-6)]
             assert start.begin(stamps[6]) == []  # only the first command starts it
+
+
+def test_the_control_loop_holds_on_the_mode_and_after_a_stall_until_the_next_mode():
+    """core.controller.StateAnswerer, the control node's loop (and `sling replay`'s)."""
+    from sling_ros.core.controller import StateAnswerer
+    from sling_ros.core.vocabulary import MODE_HOLD, MODE_RUN
+    setup = prepare(mission("lab_tabletop"))
+    dt = setup.mission.control_period
+    loop = StateAnswerer(MissionController(setup), nanoseconds(3 * dt))
+    s = setup.initial.state
+    step = nanoseconds(dt)
+    cmd, note = loop.answer(Sample(0, 0.0, s, 0.0, 0.0))
+    assert cmd is not None and note is None and not loop.controller.held
+    loop.hear_mode(MODE_HOLD)
+    cmd, _ = loop.answer(Sample(step, dt, s, 0.0, 0.0))
+    assert loop.controller.held and cmd.winch_rate == 0.0
+    loop.hear_mode(MODE_RUN)
+    loop.answer(Sample(2 * step, 2 * dt, s, 0.0, 0.0))
+    assert not loop.controller.held
+    cmd, note = loop.answer(Sample(10 * step, 10 * dt, s, 0.0, 0.0))  # a gap of 8 periods: a stall
+    assert cmd is not None and "holding until the supervisor's next mode" in note
+    assert loop.controller.held
+    loop.answer(Sample(11 * step, 11 * dt, s, 0.0, 0.0))
+    assert loop.controller.held  # no mode message since
+    loop.hear_mode(MODE_RUN)
+    loop.answer(Sample(12 * step, 12 * dt, s, 0.0, 0.0))
+    assert not loop.controller.held
+    cmd, note = loop.answer(Sample(5 * step, 5 * dt, s, 0.0, 0.0))  # older than the last answered
+    assert cmd is None and "before the last answered one" in note
