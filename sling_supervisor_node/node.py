@@ -360,7 +360,8 @@ class SupervisorNode(Node):
         result, violations = self.judged()
         summary = self.measured.summary(self.tracker.transitions) if self.measured.samples \
             else {}
-        summary.update(steps=max(self.measured.samples - 1, 0), events=self.events,
+        summary.update(steps=max(self.measured.samples - 1, 0), run_mode=self.opts["mode"],
+                       events=self.events,
                        outcome=result or OUTCOME_TRIPPED, violations=violations,
                        held=self.hold_confirmed, lost=self.lost,
                        peak_filtered_tension_N=self.protection.peak_filtered,

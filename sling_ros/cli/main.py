@@ -4,7 +4,7 @@
     sling simulate --config FILE [--set key=value]... [--json] [--continuous]
                    [--extend SECONDS] [--plot FILE.png] [--csv FILE]
     sling run      --config FILE [--set key=value]... [--json] [--mode lockstep|realtime]
-    sling report   [RUN_OR_BAG] [--out DIR] [--compare] [--json]
+    sling report   [RUN_OR_BAG] [--out DIR] [--compare] [--layout full|paper] [--json]
     sling replay   RUN_OR_BAG [--config FILE] [--set key=value]... [--tolerance X] [--ros]
     sling params   --config FILE [--set key=value]...    (a ROS params file)
     sling emulate  --config FILE --rig FILE
@@ -29,6 +29,8 @@ from ..core.summary import jsonable
 from ..core.timebase import on_grid
 from ..core.vocabulary import LOCKSTEP, PHASES, RUN_MODES
 from ..nodes import REALTIME_PRIORITY
+from .report import LAYOUTS
+from .text import fmt_si, fmt_time
 
 
 def _mission_args(parser: argparse.ArgumentParser, json: bool = True) -> None:
@@ -97,19 +99,6 @@ def load(args) -> Mission:
 
 def print_json(obj) -> None:
     print(json.dumps(jsonable(obj), indent=2))
-
-
-def fmt_time(seconds: float | None) -> str:
-    if seconds is None or not math.isfinite(seconds):  # None: a JSON summary's NaN
-        return "—"
-    return f"{seconds:,.1f} s" + (f" ({seconds / 3600:.2f} h)" if seconds >= 3600 else "")
-
-
-def fmt_si(value: float, unit: str) -> str:
-    for scale, prefix in ((1e9, "G"), (1e6, "M"), (1e3, "k"), (1.0, "")):
-        if abs(value) >= scale:
-            return f"{value / scale:,.4g} {prefix}{unit}"
-    return f"{value:.4g} {unit}"
 
 
 def phase_table(phases: list[dict]) -> str:
@@ -337,17 +326,22 @@ def newest_run(runs_dir: Path) -> Path:
 
 
 def cmd_report(args) -> int:
-    from .report import report
+    from .report import described, percent, report
+    formats = tuple(f".{f.strip().lstrip('.').lower()}" for f in args.formats.split(","))
+    unknown = [f for f in formats if f not in figure_types()]
+    if unknown or not formats:
+        raise SlingError(f"--formats {args.formats}: {', '.join(unknown) or 'none given'}; "
+                         f"matplotlib writes {', '.join(t.lstrip('.') for t in figure_types())}")
     run = Path(args.run) if args.run else newest_run(Path(args.runs_dir))
-    result = report(run, output_dir(args.out, "--out"), args.compare)
+    result = report(run, output_dir(args.out, "--out"), args.compare, args.layout, formats)
     if args.json:
         print_json(result)
         return 0
     s = result["summary"]
     print(summary_text(s, f"Report of {result['bag_path']}: scenario {s['scenario']}"))
     for name, d in result.get("differences", {}).items():
-        print(f"  {name:<28} run {d['run']:<14.6g} offline {d['offline']:<14.6g} "
-              f"difference {d['difference']:.3g}")
+        print(f"  {described(name)[0]:<28} run {d['run']:<14.6g} offline {d['offline']:<14.6g} "
+              f"difference {d['difference']:<11.3g} {percent(d['relative'])}")
     for path in result["files"]:
         print(f"  wrote {path}")
     return 0
@@ -534,7 +528,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where sling run made its run directories")
     p.add_argument("--out", metavar="DIR", help="where to write (default: RUN/report)")
     p.add_argument("--compare", action="store_true",
-                   help="overlay the offline prediction and report the differences")
+                   help="the offline prediction beside the run, a residual panel per "
+                        "quantity, and the differences (absolute and relative)")
+    p.add_argument("--layout", choices=LAYOUTS, default="full",
+                   help="full: every quantity, commanded beside measured; paper: the "
+                        "paper's four panels (angle, length, hub rate, and tension or, with "
+                        "limited power, kinetic energy)")
+    p.add_argument("--formats", default="png,svg,pdf", metavar="LIST",
+                   help="the figures' file types, comma-separated")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_report)
     p = command("replay", "feed a recorded run's states to the controller and compare its "

@@ -31,6 +31,7 @@ class RecordedRun(NamedTuple):
     commands: dict[int, tuple[float, float]]  # stamp of the state answered -> (torque, rate)
     received: dict[int, int]  # state stamp -> when the recorder first received it (ns)
     modes: list[tuple[int, str]]  # the supervisor's mode messages: (received ns, mode)
+    watchdog_s: list[float]  # the simulator's clock (s) each time its command watchdog fired
 
 
 def read_run(bag: Path) -> RecordedRun:
@@ -44,6 +45,7 @@ def read_run(bag: Path) -> RecordedRun:
     from rosbags.highlevel import AnyReader
 
     from ..ros import convert, names
+    from ..nodes import SIM
     state_topic, command_topic, summary_topic, telemetry_topic, mode_topic = ("/" + t for t in (
         names.STATE, names.COMMAND, names.SUMMARY, names.TELEMETRY, names.SUPERVISOR_MODE))
     try:
@@ -59,9 +61,10 @@ def read_run(bag: Path) -> RecordedRun:
                                f"{MISSION_KEY!r}); was it written by sling_recorder?")
             mission = mission_from_dict(read_yaml(custom[MISSION_KEY]))
             wanted = [c for c in reader.connections if c.topic in (
-                state_topic, command_topic, summary_topic, telemetry_topic, mode_topic)]
+                state_topic, command_topic, summary_topic, telemetry_topic, mode_topic,
+                names.DIAGNOSTICS)]
             states, telemetry, summary, first_command, bad = {}, {}, None, None, 0
-            commands, received, modes = {}, {}, []
+            commands, received, modes, watchdog, fired = {}, {}, [], [], 0
             for conn, t_ns, raw in reader.messages(connections=wanted):
                 msg = reader.deserialize(raw, conn.msgtype)
                 if conn.topic == summary_topic:
@@ -71,6 +74,13 @@ def read_run(bag: Path) -> RecordedRun:
                     telemetry[ns] = fields
                 elif conn.topic == mode_topic:
                     modes.append((t_ns, msg.data))
+                elif conn.topic == names.DIAGNOSTICS:
+                    for status in msg.status:
+                        values = {kv.key: kv.value for kv in status.values}
+                        count = values.get(names.WATCHDOG_EVENTS_KEY)
+                        if status.name == SIM.name and count is not None and int(count) > fired:
+                            fired = int(count)
+                            watchdog.append(float(values.get(names.SIM_TIME_KEY, "nan")))
                 elif conn.topic == command_topic:
                     try:
                         ns, torque, rate = convert.command_from_message(msg)
@@ -91,4 +101,4 @@ def read_run(bag: Path) -> RecordedRun:
     except Exception as exc:  # rosbags raises its own errors for truncated or foreign files
         raise BagError(f"{bag}: cannot read the bag: {exc}") from None
     return RecordedRun(mission, [states[k] for k in sorted(states)], first_command, summary, bad,
-                       recovery, sorted(telemetry.items()), commands, received, modes)
+                       recovery, sorted(telemetry.items()), commands, received, modes, watchdog)

@@ -41,9 +41,22 @@ def test_report_equals_the_live_summary(recorded, tmp_path):
     assert got["phases"] == recorded["phases"]
     assert out["live_outcome"] == "complete" and out["supervisor_events"]
     assert out["differences"]["peak_tension_N"]["difference"] == pytest.approx(0.0, abs=1e-12)
-    for name in ("mission.png", "telemetry.png", "summary.md", "summary.json"):
+    for name in ("mission.png", "mission.svg", "mission.pdf", "telemetry.png", "telemetry.svg",
+                 "telemetry.pdf", "summary.md", "summary.json"):
         assert (tmp_path / name).stat().st_size > 0
-    assert "| deployment |" in (tmp_path / "summary.md").read_text()
+    md = (tmp_path / "summary.md").read_text()
+    assert out["title"] == ("Scenario B (unlimited power), lockstep, complete, control period "
+                            "0.01 s") and md.startswith(f"# Recorded run: {out['title']}")
+    for words in ("**Outcome: complete**", "![the run](mission.png)",
+                  "| deployment | 0.00 s | 8.54 s |",
+                  "| peak tension | 2.654 N |", "| payload_mass | 0.05 | kg |",
+                  "| peak tension | 2.654 N | 2.654 N | 0 N | +0 % |", "t = 11.86 s: mission complete"):
+        assert words in md, words
+    figure = (tmp_path / "mission.svg").read_text()  # what it draws, by its text
+    for words in ("winch rate", "hub torque", "commanded", "offline prediction", "run − pred.",
+                  "tension trip", "nominal", "mission complete"):
+        assert words in figure, words
+    assert out["differences"]["peak_tension_N"]["relative"] == 0.0
     # the supervisor's live telemetry, one per state of the mission, drawn and summed up
     assert out["telemetry"]["samples"] == recorded["steps"] + 1
     assert out["telemetry"]["peak_tracking_error"] < 0.01
@@ -51,9 +64,25 @@ def test_report_equals_the_live_summary(recorded, tmp_path):
     assert "Live telemetry" in (tmp_path / "summary.md").read_text()
 
 
+def test_report_in_the_paper_s_layout(recorded, tmp_path):
+    report(recorded["run_dir"], "--layout", "paper", "--formats", "svg", "--out", tmp_path)
+    figure = (tmp_path / "mission.svg").read_text()
+    for words in ("(a)", "(b)", "(c)", "(d)", "tether angle", "tether length", "hub rate",
+                  "tension"):  # Figs. 2 and 4: unlimited power ends in tension
+        assert words in figure, words
+    assert "hub torque" not in figure and not (tmp_path / "mission.png").exists()
+
+
 def test_report_of_the_bag_alone(recorded, tmp_path):
     out = json.loads(report(recorded["bag_path"], "--json", "--out", tmp_path).stdout)
     assert out["summary"]["peak_tension_N"] == recorded["peak_tension_N"]
+    assert out["mode"] == "lockstep"  # the supervisor's summary says it
+
+
+def test_report_refuses_a_figure_type_it_cannot_write(recorded, tmp_path):
+    out = report(recorded["run_dir"], "--formats", "png,xyz", "--out", tmp_path, check=False)
+    assert out.returncode == 2 and "--formats png,xyz: .xyz" in out.stderr, out.stderr
+    assert not list(tmp_path.iterdir())  # refused before any work
 
 
 @pytest.mark.parametrize("make,words", [
