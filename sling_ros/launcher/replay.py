@@ -99,11 +99,16 @@ def controller_over_ros(mission, params: dict):
                     raise RunError(f"the controller node did not come up for the replay: "
                                    f"{log[-2000:]}")
                 executor.spin_once(timeout_sec=0.05)
-            future = start.call_async(Trigger.Request())
-            executor.spin_until_future_complete(future, timeout_sec=STARTUP_TIMEOUT)
-            if not future.done() or not future.result().success:
-                raise RunError("the controller refused the replay's start: "
-                               f"{future.result().message if future.done() else 'no answer'}")
+            while True:  # refused while discovery has not yet named this node: ask again
+                future = start.call_async(Trigger.Request())
+                executor.spin_until_future_complete(
+                    future, timeout_sec=max(0.1, deadline - time.monotonic()))
+                if future.done() and future.result().success:
+                    break
+                if time.monotonic() > deadline:
+                    raise RunError("the controller refused the replay's start: "
+                                   f"{future.result().message if future.done() else 'no answer'}")
+                executor.spin_once(timeout_sec=0.1)
             yield loop
         finally:
             executor.shutdown()
