@@ -132,8 +132,9 @@ def test_a_killed_recorder_fails_the_run_and_its_bag_is_reported_to_its_last_flu
         assert result["drivers_hold"]["why_not"] is None
         probe.spin_for(1.0)
         assert_held(probe.since(killed + 0.5))
-    out = subprocess.run([SLING, "report", result["run_dir"], "--json", "--out",
-                          str(tmp_path / "report")], capture_output=True, text=True, timeout=120)
+    out = subprocess.run([SLING, "report", result["run_dir"], "--json", "--formats", "png",
+                          "--out", str(tmp_path / "report")], capture_output=True, text=True,
+                         timeout=120)
     assert out.returncode == 0, out.stderr
     report = json.loads(out.stdout)
     assert report["recovered_files"] == ["bag_0.mcap"]

@@ -74,7 +74,8 @@ def test_report_in_the_paper_s_layout(recorded, tmp_path):
 
 
 def test_report_of_the_bag_alone(recorded, tmp_path):
-    out = json.loads(report(recorded["bag_path"], "--json", "--out", tmp_path).stdout)
+    out = json.loads(report(recorded["bag_path"], "--json", "--formats", "png", "--out",
+                            tmp_path).stdout)
     assert out["summary"]["peak_tension_N"] == recorded["peak_tension_N"]
     assert out["mode"] == "lockstep"  # the supervisor's summary says it
 
