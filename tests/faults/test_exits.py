@@ -12,12 +12,14 @@ import json
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import pytest
 
 from sling_ros.nodes import CONTROLLER, RECORDER
-from tests.conftest import mission
+from sling_ros.recording.reader import read_run
 from sling_ros.ros import convert, names
+from tests.conftest import mission
 from tests.processes import (Probe, assert_held, child, drivers, end, explicit_domain,
                              sling_command)
 from tests.ros.test_nodes import read_bag
@@ -95,7 +97,7 @@ def test_a_signal_to_sling_run_aborts_and_leaves_the_drivers_holding(tmp_path, s
 def test_a_killed_controller_fails_the_run_and_the_drivers_hold(tmp_path):
     domain = explicit_domain()
     with drivers(tmp_path, domain), Probe(domain) as probe:
-        run = start_run(domain)
+        run = start_run(domain, "--runs-dir", str(tmp_path / "runs"))
         try:
             controller = child(run, CONTROLLER.executable)
             wait_deploying(probe, run)
@@ -109,6 +111,12 @@ def test_a_killed_controller_fails_the_run_and_the_drivers_hold(tmp_path):
         assert result["drivers_hold"]["why_not"] is None
         probe.spin_for(1.0)
         assert_held(probe.since(killed + 0.5))  # the drivers' watchdog, 30 ms after the kill
+    # the recorder stopped last, after the fault's data: the trip in the bag's summary
+    recorded = read_run(Path(result["bag_path"]))  # (tripped, then aborted by sling run)
+    assert recorded.summary["outcome"] in ("tripped", "aborted"), recorded.summary["events"]
+    assert any(e["event"].startswith("trip: controller silent")
+               for e in recorded.summary["events"])
+    assert not recorded.recovery.completed  # closed, not left for recovery
 
 
 def test_a_killed_recorder_fails_the_run_and_its_bag_is_reported_to_its_last_flush(tmp_path):

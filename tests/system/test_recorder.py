@@ -90,7 +90,7 @@ def test_sigint_closes_the_bag_with_every_message(recorder):
     assert recorded_stamps(bag) == [s for s, _ in sent]
 
 
-@pytest.mark.parametrize("seconds", [1.3, 3.6])  # moments, not flush boundaries
+@pytest.mark.parametrize("seconds", [2.6])  # not a flush boundary (the unit test kills at random)
 def test_sigkill_loses_at_most_the_last_flush_period(recorder, seconds):
     pub, proc, bag = recorder
     sent = publish_for(pub, seconds)

@@ -143,16 +143,17 @@ def test_replay_with_a_changed_controller_fails_naming_where_it_differs(recorded
 
 def test_replay_through_the_controller_node_over_ros_equals_the_one_in_process(recorded):
     """The executable itself, on a ROS domain of its own, each state waiting for its
-    command: the same commands as its loop in process, with the run's mission and
-    with a changed one."""
-    for changed in ([], ["--config", CONFIG, "--set", "beta=0.6"]):
-        local = json.loads(replay(recorded["run_dir"], "--json", *changed).stdout)
-        out = replay(recorded["run_dir"], "--json", "--ros", *changed)
-        assert out.returncode == (1 if changed else 0), out.stderr
-        ros = json.loads(out.stdout)
-        assert ros["controller"] == "the controller node over ROS"
-        assert ros["channels"] == local["channels"] and ros["compared"] == local["compared"]
-        assert ros["refused_in_replay"] == 0
+    command: the same commands, and so the same differences from the recorded
+    ones, as its loop in process (a changed mission: agreement everywhere would
+    also be what a replay that ignored the mission showed)."""
+    changed = ["--config", CONFIG, "--set", "beta=0.6"]
+    local = json.loads(replay(recorded["run_dir"], "--json", *changed).stdout)
+    out = replay(recorded["run_dir"], "--json", "--ros", *changed)
+    assert out.returncode == 1, out.stderr
+    ros = json.loads(out.stdout)
+    assert ros["controller"] == "the controller node over ROS"
+    assert ros["channels"] == local["channels"] and ros["compared"] == local["compared"]
+    assert ros["refused_in_replay"] == 0 and ros["channels"]["winch_rate"]["beyond_tolerance"]
 
 
 @pytest.mark.parametrize("args,words", [
