@@ -58,6 +58,13 @@ class Topic:
         return {"offered_qos_profiles": yaml.dump(self.qos, Dumper=YAML_DUMPER),
                 "topic_type_hash": self.type_hash}
 
+    @classmethod
+    def of_channel(cls, channel: Channel, msgtype: str) -> Topic:
+        """The topic an MCAP channel (of `msgtype`, its schema's name) describes."""
+        meta = channel.metadata
+        return cls(channel.topic, msgtype, yaml.safe_load(meta.get("offered_qos_profiles", ""))
+                   or [], meta.get("topic_type_hash", ""))
+
 
 @dataclass
 class FileInfo:
@@ -284,11 +291,8 @@ def _complete(path: Path, custom_data: dict) -> int:
                 if isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, Channel) and record.id not in topics:
-                    meta = record.metadata
                     schema = schemas[record.schema_id]
-                    topics[record.id] = Topic(record.topic, schema.name,
-                                              yaml.safe_load(meta.get("offered_qos_profiles", ""))
-                                              or [], meta.get("topic_type_hash", ""))
+                    topics[record.id] = Topic.of_channel(record, schema.name)
                     if out is None:
                         out = _McapFile(tmp, {})
                     out.add(topics[record.id], (schema.encoding, schema.data.decode()))
@@ -313,10 +317,8 @@ def _read_file(path: Path) -> tuple[FileInfo, dict[str, Topic]]:
     stats = summary.statistics
     info, topics = FileInfo(path.name, stats.message_start_time, stats.message_end_time), {}
     for channel in summary.channels.values():
-        meta = channel.metadata
-        topics[channel.topic] = Topic(channel.topic, summary.schemas[channel.schema_id].name,
-                                      yaml.safe_load(meta.get("offered_qos_profiles", "")) or [],
-                                      meta.get("topic_type_hash", ""))
+        topics[channel.topic] = Topic.of_channel(channel,
+                                                 summary.schemas[channel.schema_id].name)
         info.counts[channel.topic] = (info.counts.get(channel.topic, 0)
                                       + stats.channel_message_counts.get(channel.id, 0))
     return info, topics

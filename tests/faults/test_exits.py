@@ -72,6 +72,17 @@ def wait_deploying(probe: Probe, run: subprocess.Popen, timeout: float = 60.0) -
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def kill_mid_deployment(probe: Probe, run: subprocess.Popen,
+                        executable: str) -> tuple[float, float]:
+    """SIGKILL `run`'s node `executable` once the plant is mid-deployment; the
+    times just before and just after."""
+    pid = child(run, executable)
+    wait_deploying(probe, run)
+    before = time.monotonic()
+    subprocess.run(["kill", "-KILL", str(pid)], check=True)
+    return before, time.monotonic()
+
+
 def test_a_signal_to_sling_run_aborts_and_leaves_the_drivers_holding(tmp_path, sig):
     domain = explicit_domain()
     with drivers(tmp_path, domain), Probe(domain) as probe:
@@ -99,10 +110,7 @@ def test_a_killed_controller_fails_the_run_and_the_drivers_hold(tmp_path):
     with drivers(tmp_path, domain), Probe(domain) as probe:
         run = start_run(domain, "--runs-dir", str(tmp_path / "runs"))
         try:
-            controller = child(run, CONTROLLER.executable)
-            wait_deploying(probe, run)
-            killed = time.monotonic()
-            subprocess.run(["kill", "-KILL", str(controller)], check=True)
+            killed, _ = kill_mid_deployment(probe, run, CONTROLLER.executable)
             code, result = finish(run)
         finally:
             end(run)
@@ -128,10 +136,7 @@ def test_a_killed_recorder_fails_the_run_and_its_bag_is_reported_to_its_last_flu
     with drivers(tmp_path, domain), Probe(domain) as probe:
         run = start_run(domain, "--runs-dir", str(tmp_path / "runs"))
         try:
-            recorder = child(run, RECORDER.executable)
-            wait_deploying(probe, run)
-            subprocess.run(["kill", "-KILL", str(recorder)], check=True)
-            killed = time.monotonic()
+            _, killed = kill_mid_deployment(probe, run, RECORDER.executable)
             code, result = finish(run)
         finally:
             end(run)
