@@ -71,7 +71,6 @@ def wait_deploying(probe: Probe, run: subprocess.Popen, timeout: float = 60.0) -
                                  f"exit {run.returncode}: {said} {err[-2000:]}")
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def kill_mid_deployment(probe: Probe, run: subprocess.Popen,
                         executable: str) -> tuple[float, float]:
     """SIGKILL `run`'s node `executable` once the plant is mid-deployment; the
@@ -83,6 +82,7 @@ def kill_mid_deployment(probe: Probe, run: subprocess.Popen,
     return before, time.monotonic()
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_to_sling_run_aborts_and_leaves_the_drivers_holding(tmp_path, sig):
     domain = explicit_domain()
     with drivers(tmp_path, domain), Probe(domain) as probe:
