@@ -144,22 +144,26 @@ def _zero(tau: float, s: SlingState) -> float:
 PhaseFactory = Callable[[float, SlingState], Phase]  # (start time, state at start) -> Phase
 
 
-def build_phases(ms: Mission, pl: Plan) -> tuple[PhaseFactory, ...]:
+def build_phases(ms: Mission, pl: Plan, sampled: bool = True) -> tuple[PhaseFactory, ...]:
     """The scenario's schedule: one factory per phase, called when the phase begins.
 
     Factories, because a deployment is anchored at the length measured when it
-    starts (L0 > 0: L = 0 is a singularity of the tether-angle equation).
+    starts (L0 > 0: L = 0 is a singularity of the tether-angle equation). `sampled`:
+    the feedback laws run at the control period and lead by half of it (see `ahead`);
+    False gives the continuous laws (the continuous reference).
     """
     m, r, lf, power = ms.payload_mass, ms.hub_radius, ms.final_length, ms.power_limit
     w0, w1, wf, phi_d = ms.deploy_start_rate, ms.deploy_end_rate, ms.final_rate, ms.deploy_angle
     alpha = pl.deploy_alpha
     deployed = End(End.LENGTH, lf)
 
+    lead = 0.5 * ms.control_period if sampled else 0.0
+
     def ahead(s):
-        """The tether angle half a control period ahead: a feedback law evaluated there
-        makes up for the half-period lag of the zero-order hold, so the sampled law
-        converges to the continuous one at second order in the control period."""
-        return s.phi + 0.5 * ms.control_period * s.phi_dot
+        """The tether angle `lead` (half a control period) ahead: a feedback law
+        evaluated there makes up for the half-period lag of the zero-order hold, so the
+        sampled law converges to the continuous one at second order in the period."""
+        return s.phi + lead * s.phi_dot
 
     def initial_spin(t0, s0):
         return Phase(INITIAL_SPIN, HubProfile(w0, 0.0, w0), _hold(s0.length), End(End.RATE, w0),

@@ -21,7 +21,8 @@ from .controller import MissionController
 from .dynamics import (PlantParams, SlingState, accelerations, hub_swing_frequency,
                        hub_torque_for, kinetic_energy, tension)
 from .errors import SlingError
-from .phases import HubProfile, MissionSetup, Phase, WinchSchedule, hold_phase, prepare
+from .phases import (HubProfile, MissionSetup, Phase, WinchSchedule, build_phases, hold_phase,
+                     prepare)
 from .plant import Plant, limit
 from .planner import Plan
 from .summary import summarize
@@ -189,7 +190,7 @@ def simulate_continuous(ms: Mission | MissionSetup, extend: float = 0.0, rtol: f
     if math.isfinite(ms.winch_accel_limit):
         raise SlingError("the continuous reference models an ideal winch: set "
                          "winch_accel_limit to .inf")
-    factories = setup.phases
+    factories = build_phases(ms, pl, sampled=False)
     t, s = ic.time, ic.state
     y = [*s[:5], ic.input_energy, 0.0]
     transitions: list[tuple[str, float]] = []
