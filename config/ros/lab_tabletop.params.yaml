@@ -18,6 +18,8 @@
     beta: 0.5
     final_spin_accel: 0.9045340337332909
     deploy_law: "measured"
+    damping_bandwidth: 1.8973665961010275
+    damping_tension_margin: 0.04
     initial_length: 0.005
 sling_sim:
   ros__parameters:

@@ -18,6 +18,8 @@
     beta: 0.0
     final_spin_accel: 6.251954041004443e-05
     deploy_law: "measured"
+    damping_bandwidth: 0.0158113883008419
+    damping_tension_margin: 0.04
     initial_length: 1.0
 sling_sim:
   ros__parameters:

@@ -18,6 +18,8 @@
     beta: 0.0
     final_spin_accel: 1.562988510251111e-05
     deploy_law: "scheduled"
+    damping_bandwidth: 0.00790569415042095
+    damping_tension_margin: 0.04
     initial_length: 1.0
 sling_sim:
   ros__parameters:

@@ -19,7 +19,8 @@ import yaml
 from .dynamics import hub_swing_frequency
 from .errors import ConfigError
 from .schema import INF, REQUIRED, Param, fmt
-from .vocabulary import CONTROL_I_SCENARIOS, DEPLOY_LAWS, DEPLOY_MEASURED, SCENARIOS
+from .vocabulary import (CONTROL_I_SCENARIOS, DEPLOY_DAMPED, DEPLOY_LAWS, DEPLOY_MEASURED,
+                         SCENARIOS)
 
 CONTROL_PERIOD_MIN = 1e-5  # s (100 kHz): below it a mission is not a control loop
 MAX_STEPS = 1e8  # control periods a planned mission may take (about 20 min offline at 10 us)
@@ -58,8 +59,15 @@ SCHEMA: tuple[Param, ...] = (
     Param("final_spin_accel", "rad/s^2",
           "hub acceleration in an unlimited-power final spin; null: the Eq. 18 bound",
           default=None, low=0.0, nullable=True, **FINITE),
-    Param("deploy_law", "", "constrained-power deployment law: Eq. 7 on the measured state, "
-          "or L(t) of Eq. 41", default=DEPLOY_MEASURED, kind=str, choices=DEPLOY_LAWS),
+    Param("deploy_law", "", "deployment law: at constrained power Eq. 7 on the measured state "
+          "(measured) or L(t) of Eq. 41 (scheduled); damped: the tether angle's closed loop "
+          "(unlimited power, scenarios A and B)", default=DEPLOY_MEASURED, kind=str,
+          choices=DEPLOY_LAWS),
+    Param("damping_bandwidth", "rad/s", "damped law: the angle loop's natural frequency "
+          "(critically damped); null: twice the tether's libration frequency at final_length, "
+          "2 w sqrt(r / L_f)", default=None, low=0.0, nullable=True, **FINITE),
+    Param("damping_tension_margin", "", "damped law: the angle ramp keeps the tension below "
+          "(1 + margin) m w^2 (L_f + r)", default=0.04, low=0.0, high=1.0),
     Param("initial_length", "m", "tether length at the start (L = 0 is a singularity of the "
           "tether-angle equation); null: 1e-4 final_length", default=None, low=0.0,
           nullable=True, **FINITE),
@@ -88,6 +96,8 @@ class Mission:
     beta: float
     final_spin_accel: float
     deploy_law: str
+    damping_bandwidth: float
+    damping_tension_margin: float
     initial_length: float
 
     @property
@@ -192,6 +202,17 @@ def _resolve_and_cross_check(v: dict[str, Any]) -> None:
         raise ConfigError(f"beta = {fmt(v['beta'])}: the modified angle profile (Eq. 30) applies to "
                           "unlimited-power scenarios A and B only; allowed range there [0, 1), "
                           "here 0")
+
+    if v["deploy_law"] == DEPLOY_DAMPED:
+        if sc not in CONTROL_I_SCENARIOS or not math.isinf(v["power_limit"]):
+            raise ConfigError(f"deploy_law = {DEPLOY_DAMPED}: implemented for unlimited-power "
+                              "scenarios A and B (power_limit = .inf); here scenario "
+                              f"{sc}, power_limit = {fmt(v['power_limit'])} W")
+        if v["beta"] > 0:
+            raise ConfigError(f"beta = {fmt(v['beta'])}: deploy_law = {DEPLOY_DAMPED} shapes its "
+                              "own angle ramp; beta must be 0")
+    if v["damping_bandwidth"] is None:
+        v["damping_bandwidth"] = 2.0 * ws * math.sqrt(r / lf)
 
     # A held hub torque must still speed the hub up by the end of its period: beyond
     # half a swing of the hub against the tether the response reverses sign.

@@ -17,6 +17,7 @@ from typing import Callable, NamedTuple
 
 from . import laws
 from .config import MAX_STEPS, Mission
+from .damping import damped_rate, mission_gains
 from .dynamics import PlantParams, SlingState, kinetic_energy
 from .errors import ConfigError
 from .planner import Plan, control_i_deployment_time, plan
@@ -171,6 +172,13 @@ def build_phases(ms: Mission, pl: Plan, sampled: bool = True) -> tuple[PhaseFact
 
     def deployment(t0, s0):
         l0 = s0.length
+        if pl.damped:  # the closed loop on the tether angle (core/damping.py)
+            ref, gains = pl.damped.from_length(l0), mission_gains(ms)
+
+            def reel(tau, s):
+                return damped_rate(ref, gains, r, tau, s, lead)
+            return Phase(DEPLOYMENT, HubProfile(w0, 0.0, w0), WinchFeedback(reel), deployed,
+                         lambda tau, s: ref.at(tau)[0])
         if ms.unlimited_power and ms.constant_rate_deployment:  # Control I, Eqs. 30-33
             t_t, t_d = control_i_deployment_time(r, lf, w0, phi_d, ms.beta, l0)
             v = laws.control_i_rate(r, w0, phi_d)

@@ -15,8 +15,9 @@ from scipy.optimize import brentq
 
 from . import laws
 from .config import Mission, final_spin_accel_bound
+from .damping import AngleReference, mission_reference
 from .errors import InfeasibleError
-from .vocabulary import DEPLOYMENT, FINAL_SPIN, INITIAL_SPIN
+from .vocabulary import DEPLOY_DAMPED, DEPLOYMENT, FINAL_SPIN, INITIAL_SPIN
 
 
 @dataclass(frozen=True)
@@ -36,6 +37,7 @@ class Plan:
     final_spin_accel_bound: float  # Eq. 18 at the end of deployment (rad/s^2)
     nominal_tension: float  # m w_f^2 (L_f + r) (N)
     extras: dict = field(default_factory=dict)  # scenario-specific times (s) and rates
+    damped: AngleReference | None = None  # deploy_law damped: the angle reference
 
     @property
     def mission_time(self) -> float:
@@ -190,8 +192,14 @@ def plan(ms: Mission) -> Plan:
     t_spin = initial_spin_time(ms, rigid)
     extras: dict = {}
     alpha = 0.0
+    damped = None
     if ms.unlimited_power:
-        if ms.constant_rate_deployment:
+        if ms.deploy_law == DEPLOY_DAMPED:  # planned from initial_length (config checks A/B)
+            damped = mission_reference(ms)
+            t_dep = damped.duration
+            extras.update(ramp_start_s=damped.ramp_start,
+                          reference_peak_tension_N=damped.peak_tension)
+        elif ms.constant_rate_deployment:
             t_t, t_dep = control_i_deployment_time(r, lf, w0, phi, ms.beta)
             extras["deploy_rate_m_s"] = laws.control_i_rate(r, w0, phi)
             if ms.beta > 0:
@@ -215,4 +223,4 @@ def plan(ms: Mission) -> Plan:
     if ms.has_final_spin:
         phases.append(PhasePlan(FINAL_SPIN, t_spin + t_dep, t_fs))
     return Plan(tuple(phases), alpha, fs_accel, final_spin_accel_bound(r, lf, w1),
-                m * wf * wf * (lf + r), extras)
+                m * wf * wf * (lf + r), extras, damped)

@@ -51,7 +51,7 @@ def summarize(setup: MissionSetup, series: dict[str, np.ndarray],
     return {
         "scenario": ms.scenario,
         "unlimited_power": ms.unlimited_power,
-        "deploy_law": None if ms.unlimited_power else ms.deploy_law,
+        "deploy_law": ms.deploy_law if pl.damped or not ms.unlimited_power else None,
         "control_period_s": ms.control_period,
         "completed": completed,
         "mission_time_s": on_grid(mission_time),

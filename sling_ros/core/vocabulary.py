@@ -9,11 +9,12 @@ ABORTED = "aborted"  # after an abort: the safe hold, for good
 WAITING = "waiting"  # the controller's phase before the mission is started
 PHASES = (INITIAL_SPIN, DEPLOYMENT, FINAL_SPIN, COMPLETE)  # index = the series' "phase" column
 
-# Scenarios of the paper's Table 1 and the constrained-power deployment laws.
+# Scenarios of the paper's Table 1 and the deployment laws: the paper's constrained-power
+# laws (Eq. 7 on the measured state, L(t) of Eq. 41) and the closed-loop damped one.
 SCENARIOS = ("A", "B", "C", "D")
 CONTROL_I_SCENARIOS = ("A", "B")  # deploy at a constant hub rate (C and D accelerate: Control II)
-DEPLOY_MEASURED, DEPLOY_SCHEDULED = "measured", "scheduled"
-DEPLOY_LAWS = (DEPLOY_MEASURED, DEPLOY_SCHEDULED)
+DEPLOY_MEASURED, DEPLOY_SCHEDULED, DEPLOY_DAMPED = "measured", "scheduled", "damped"
+DEPLOY_LAWS = (DEPLOY_MEASURED, DEPLOY_SCHEDULED, DEPLOY_DAMPED)
 
 # How the plant is run: the simulator in lockstep or realtime, or motor drivers: others'
 # (drivers) or sling_drive_node on a rig file's drives, emulated or real (hil), which

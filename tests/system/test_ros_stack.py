@@ -28,8 +28,8 @@ from tests.rosbag2_format import check_bag
 SLOW_CONTROLLER_ALLOWED = ("--command-timeout", "0.5")
 
 
-def assert_same_as_offline(result: dict, name: str):
-    offline = closed_loop(name).summary
+def assert_same_as_offline(result: dict, name: str, **overrides):
+    offline = closed_loop(name, **overrides).summary
     dt = offline["control_period_s"]
     assert [p["name"] for p in result["phases"]] == [p["name"] for p in offline["phases"]]
     for got, want in zip(result["phases"], offline["phases"]):
@@ -69,6 +69,16 @@ def test_lockstep_fig4_reproduces_the_offline_run_and_the_paper_and_is_recorded(
     deployment = next(p for p in result["phases"] if p["name"] == "deployment")
     assert deployment["duration_s"] == pytest.approx(1960.0, rel=0.005)  # the paper
     assert result["peak_tension_N"] == pytest.approx(57e3, rel=0.02)
+
+
+def test_lockstep_damped_deployment():
+    """The closed loop on the tether angle (core/damping.py) through the ROS graph: the
+    controller plans the same reference as the offline run and steers the reel by it."""
+    code, result = sling_run("paper_fig2", "--set", "deploy_law=damped")
+    assert code == 0 and result["outcome"] == "complete"
+    offline = assert_same_as_offline(result, "paper_fig2", deploy_law="damped")
+    assert result["steps"] == closed_loop("paper_fig2", deploy_law="damped").steps
+    assert offline["peak_tension_N"] <= 1.05 * offline["nominal_tension_N"]
 
 
 def test_lockstep_power_constrained_fig6():
