@@ -16,7 +16,10 @@ ticks (control periods it ran), not from the last command: a simulator process
 that stalls publishes nothing the controller could answer, and the answer to
 its last state may still be in transit when it resumes.
 In every mode it applies commands only while the controller alone publishes
-them (ros.guard).
+them (ros.guard). A slack tether inside a step (tension < 0 at one of the plant's
+integration points), where the taut-tether equations stop describing the sling, is
+reported at once as an ERROR naming it, on which the supervisor trips; the plant
+goes on, as the only model there is, so that the trip's hold has a plant to hold.
 """
 from __future__ import annotations
 
@@ -38,6 +41,7 @@ from sling_ros.core.phases import prepare
 from sling_ros.core.plant import Plant
 from sling_ros.core.safety import CommandTiming, LatencyHistogram
 from sling_ros.core.simulate import warm_up
+from sling_ros.core.summary import Slack
 from sling_ros.core.timebase import nanoseconds, sample_time
 from sling_ros.core.vocabulary import REALTIME
 from sling_ros.nodes import CONTROLLER, SIM, command_timeout
@@ -78,6 +82,7 @@ class SimNode(Node):
         self.watchdog_events = self.stale = 0
         self.rejected = self.clamped = self.published = self.failed_publishes = 0
         self.last_problem = ""
+        self.slack: Slack | None = None  # the first slack tether
         self.state_pub = self.create_publisher(JointState, names.STATE, qos.stream(self.mode))
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, qos.stream(self.mode))
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
@@ -139,6 +144,10 @@ class SimNode(Node):
             self.clamped += 1
             self.last_problem = f"command clamped by {', '.join(applied.clamped)}"
         self.k += 1
+        if self.plant.lowest_tension < 0.0 and self.slack is None:
+            self.slack = Slack(self.now - self.dt, self.dt, self.plant.lowest_tension)
+            self.get_logger().error(self.slack.describe())
+            self.report()  # now, not at the next report: the supervisor trips on it
         return True
 
     def on_command(self, msg: JointState) -> None:
@@ -215,6 +224,10 @@ class SimNode(Node):
             level = DiagnosticStatus.ERROR
             message += f"; commands refused: {self.commanders.describe()}"
         self.commanders.refresh()
+        slack = {} if self.slack is None else {names.SLACK_KEY: self.slack.describe()}
+        if self.slack:
+            level = DiagnosticStatus.ERROR
+            message += f"; {self.slack.describe()}"
         if self.holding:
             level = DiagnosticStatus.ERROR
             message += (f"; a state unanswered for {self.command_timeout:g} s: holding the sling "
@@ -235,7 +248,7 @@ class SimNode(Node):
             "rejected_commands": self.rejected, "stale_commands": self.stale,
             "clamped_commands": self.clamped, names.WATCHDOG_EVENTS_KEY: self.watchdog_events,
             "foreign_commands": self.foreign,
-            **pacing})]
+            **pacing, **slack})]
         self.diag_pub.publish(array)
 
 

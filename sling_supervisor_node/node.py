@@ -259,10 +259,17 @@ class SupervisorNode(Node):
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         """The drive node's ERROR (a drive fault, a lost drive, a frozen encoder) trips:
         the drives have quick-stopped by then. One before the start trips the mission
-        as it starts (unless the drive node reports otherwise by then)."""
+        as it starts (unless the drive node reports otherwise by then). So does the
+        simulator's slack tether: its model no longer describes the sling."""
         if self.summary_sent or self.protection.tripped_at is not None:
             return
         for status in msg.status:
+            if status.name == SIM.name:
+                slack = next((kv.value for kv in status.values if kv.key == names.SLACK_KEY),
+                             None)
+                if slack and self.start.started:
+                    self.trip(f"simulator: {slack}")
+                    return
             if status.name != DRIVE.name:
                 continue
             error = status.message if status.level == DiagnosticStatus.ERROR else None

@@ -173,6 +173,8 @@ def summary_text(summary: dict, title: str) -> str:
              f"  kinetic energy    {fmt_si(summary['final_kinetic_energy_J'], 'J')}",
              f"  input energy      {fmt_si(summary['input_energy_J'], 'J')}",
              f"  tether braking    {fmt_si(summary['tether_braking_energy_J'], 'J')}"]
+    if summary.get("slack"):  # the supervisor's summary has none: it trips on slack instead
+        lines.append(f"  SLACK             {summary['slack']['reason']}")
     return "\n".join(lines)
 
 

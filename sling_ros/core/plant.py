@@ -26,8 +26,9 @@ SUBSTEP_SCALE = 0.25
 # Limits that can change a command, by the bit `_limit` sets for each.
 LIMITS = ("torque_limit", "power_limit", "winch_rate_limit", "tether_length")
 
-# The plant's working vector: the state, the two energy integrals, and the command held.
-_TH, _WD, _PH, _PHD, _L, _LD, _EIN, _EBR, _TORQUE, _TARGET = range(10)
+# The plant's working vector: the state, the two energy integrals, the command held, and
+# the lowest tension of the last step.
+_TH, _WD, _PH, _PHD, _L, _LD, _EIN, _EBR, _TORQUE, _TARGET, _TMIN = range(11)
 
 
 class Applied(NamedTuple):
@@ -111,12 +112,19 @@ class Plant:
         self.params = params
         self._packed = params.packed
         self._y = np.array([*map(float, state), input_energy, braking_energy, 0.0,
-                            state.length_rate], dtype=float)
+                            state.length_rate, math.inf], dtype=float)
         self._energy0 = kinetic_energy_of(self._packed, self._y) - input_energy + braking_energy
 
     @property
     def state(self) -> SlingState:
         return SlingState(*self._y[:6].tolist())
+
+    @property
+    def lowest_tension(self) -> float:
+        """The lowest tension (N) while the last step ran, at its RK4 points (inf before
+        the first step). Below 0 the tether went slack: the equations, of a taut tether,
+        no longer describe the sling, and the offline runs stop there."""
+        return float(self._y[_TMIN])
 
     def measure(self) -> Measurement:
         """The sensors' reading now: state, held torque, tension, power, energies."""
@@ -228,7 +236,7 @@ def _measure(P, y):
 @kernel
 def _step(P, y, dt, torque, winch_rate):
     torque, winch_rate, flags = _limit(P, torque, winch_rate, y[_WD], y[_L])
-    y[_TORQUE], y[_TARGET] = torque, winch_rate
+    y[_TORQUE], y[_TARGET], y[_TMIN] = torque, winch_rate, math.inf
     a = P[6]
     if math.isinf(a):  # ideal winch: the rate steps, the tether takes the impulse
         _set_rate(P, y, winch_rate)
@@ -247,7 +255,7 @@ def _step(P, y, dt, torque, winch_rate):
 
 @kernel
 def _predict_rate(P, th, wd, ph, phd, L, Ld, dt, torque, winch_rate):
-    y = np.empty(10)
+    y = np.empty(11)
     y[0], y[1], y[2], y[3], y[4], y[5] = th, wd, ph, phd, L, Ld
     y[_EIN], y[_EBR], y[_TORQUE], y[_TARGET] = 0.0, 0.0, 0.0, Ld
     _step(P, y, dt, torque, winch_rate)
@@ -305,9 +313,9 @@ def _first_reach(gap, rate, accel, horizon):
 
 @kernel
 def _derivatives(m, r, inertia, tau, lacc, L, Ld, wd, ph, phd):
-    """(theta_ddot, phi_ddot, tension power T L_dot) at one point."""
+    """(theta_ddot, phi_ddot, tension T) at one point."""
     wdd, phdd = _accelerations(m, r, inertia, tau, lacc, wd, ph, phd, L, Ld)
-    return wdd, phdd, _tension(m, r, wdd, lacc, wd, ph, phd, L) * Ld
+    return wdd, phdd, _tension(m, r, wdd, lacc, wd, ph, phd, L)
 
 
 @kernel
@@ -328,6 +336,7 @@ def _integrate(P, y, dt, lacc):
     """
     m, r, inertia, tau = P[0], P[1], P[2], y[_TORQUE]
     th, wd, ph, phd, L, Ld, e_in, e_br = y[0], y[1], y[2], y[3], y[4], y[5], y[6], y[7]
+    lowest = y[_TMIN]
     a1, b1, c1 = _derivatives(m, r, inertia, tau, lacc, L, Ld, wd, ph, phd)
     # sqrt(|phi_ddot|): a strongly forced swing (a short tether on an accelerating hub)
     scale = _rate_scale(P, wd, phd, L, Ld) + math.sqrt(abs(b1))
@@ -345,12 +354,14 @@ def _integrate(P, y, dt, lacc):
         a3, b3, c3 = _derivatives(m, r, inertia, tau, lacc, Lm, Ldm, w3, p3, q3)
         w4, p4, q4 = wd + h * a3, ph + h * q3, phd + h * b3
         a4, b4, c4 = _derivatives(m, r, inertia, tau, lacc, L1, Ld1, w4, p4, q4)
+        lowest = min(lowest, c1, c2, c3, c4)
         h6 = h / 6.0
         th += h6 * (wd + 2.0 * w2 + 2.0 * w3 + w4)
         e_in += h6 * tau * (wd + 2.0 * w2 + 2.0 * w3 + w4)
-        e_br += h6 * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
+        e_br += h6 * (c1 * Ld + 2.0 * c2 * Ldm + 2.0 * c3 * Ldm + c4 * Ld1)  # power T L_dot
         wd += h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         ph += h6 * (phd + 2.0 * q2 + 2.0 * q3 + q4)
         phd += h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
         L, Ld = L1, Ld1
     y[0], y[1], y[2], y[3], y[4], y[5], y[6], y[7] = th, wd, ph, phd, L, Ld, e_in, e_br
+    y[_TMIN] = lowest

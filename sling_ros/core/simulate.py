@@ -25,7 +25,7 @@ from .phases import (HubProfile, MissionSetup, Phase, WinchSchedule, build_phase
                      prepare)
 from .plant import Plant, limit
 from .planner import Plan
-from .summary import summarize
+from .summary import Slack, summarize
 from .timebase import run_time_limit, sample_time
 from .vocabulary import COMPLETE, PHASES
 
@@ -74,6 +74,7 @@ def simulate(ms: Mission | MissionSetup, extend: float = 0.0, progress: Progress
     dt, t_limit = ms.control_period, ic.time + run_time_limit(pl.mission_time, ms.control_period)
     rows: list[tuple] = []
     stop_at = math.inf
+    slack = None
     k = 0
     while True:
         t = sample_time(ic.time, k, dt)
@@ -82,6 +83,9 @@ def simulate(ms: Mission | MissionSetup, extend: float = 0.0, progress: Progress
         rows.append((t, *meas.state, meas.tension, meas.torque, meas.power, meas.kinetic_energy,
                      meas.input_energy, meas.braking_energy, cmd.phi_nominal,
                      PHASES.index(cmd.phase)))
+        if meas.tension < 0.0:  # slack at this sample (the first: the start was slack)
+            slack = Slack(t, 0.0, meas.tension)
+            break
         if ctrl.complete and stop_at == math.inf:
             stop_at = t + extend
         if t >= stop_at - 1e-9 * dt or (stop_at == math.inf and t > t_limit):
@@ -90,9 +94,12 @@ def simulate(ms: Mission | MissionSetup, extend: float = 0.0, progress: Progress
             progress(t, cmd.phase)
         plant.step(dt, cmd.torque, cmd.winch_rate)
         k += 1
+        if plant.lowest_tension < 0.0:  # the taut-tether model ends here: so does the run
+            slack = Slack(t, dt, plant.lowest_tension)
+            break
     series = {c: np.array(col) for c, col in zip(COLUMNS, zip(*rows))}
-    return Run(ms, pl, series, summarize(setup, series, ctrl.transitions), "closed_loop", k,
-               ctrl.transitions)
+    return Run(ms, pl, series, summarize(setup, series, ctrl.transitions, slack), "closed_loop",
+               k, ctrl.transitions)
 
 
 def warm_up(setup: MissionSetup, steps: int = 3) -> None:
@@ -198,6 +205,7 @@ def simulate_continuous(ms: Mission | MissionSetup, extend: float = 0.0, rtol: f
     evaluations = 0
     t_limit = t + run_time_limit(pl.mission_time, ms.control_period)
     index = 0
+    slack = None
     while True:
         ph = factories[index](t, s) if index < len(factories) else hold_phase(ms, s.length)
         transitions.append((ph.name, t))
@@ -209,7 +217,22 @@ def simulate_continuous(ms: Mission | MissionSetup, extend: float = 0.0, rtol: f
         y[6] += kinetic_energy(params, s) - kinetic_energy(params, reeling)
         s = reeling
         event = ph.event(t)
-        t_end, events = (t + extend, None) if event is None else (t_limit, [event])
+        t_end, events = (t + extend, []) if event is None else (t_limit, [event])
+
+        def slackening(tt, yy):  # the tension, falling through 0: the model's end
+            return evaluate(tt, yy)[3]
+        slackening.terminal, slackening.direction = True, -1.0
+        events.append(slackening)
+
+        def row(tt, yy):
+            st, torque, _, ten, _ = evaluate(tt, yy)
+            return (tt, *st, ten, torque, torque * st.theta_dot, kinetic_energy(params, st),
+                    yy[5], yy[6], ph.nominal_angle(tt - transitions[-1][1], st),
+                    PHASES.index(ph.name))
+        if slackening(t, y) < 0.0:  # slack as the phase begins
+            chunks.append(row(t, y))
+            slack = Slack(t, 0.0, chunks[-1][7])
+            break
         if t_end > t:
             step = ms.control_period / samples_per_period
             grid = np.arange(t, t_end, step)
@@ -220,20 +243,17 @@ def simulate_continuous(ms: Mission | MissionSetup, extend: float = 0.0, rtol: f
             evaluations += sol.nfev
             t_stop = sol.t[-1]
             grid = grid[grid < t_stop]
-            for tt in [*grid, t_stop]:
-                yy = sol.sol(tt)
-                st, torque, _, ten, _ = evaluate(tt, yy)
-                chunks.append((tt, *st, ten, torque, torque * st.theta_dot,
-                               kinetic_energy(params, st), yy[5], yy[6],
-                               ph.nominal_angle(tt - transitions[-1][1], st),
-                               PHASES.index(ph.name)))
+            chunks.extend(row(tt, sol.sol(tt)) for tt in [*grid, t_stop])
             y = list(sol.y[:, -1])
             t = t_stop
             s = evaluate(t, y)[0]
-            if events and not sol.t_events[0].size:
+            if sol.t_events[-1].size:
+                slack = Slack(float(t), 0.0, chunks[-1][7])
+                break
+            if event is not None and not sol.t_events[0].size:
                 break  # timed out
         if ph.name == COMPLETE:
             break
     series = {c: np.array(col) for c, col in zip(COLUMNS, zip(*chunks))}
-    return Run(ms, pl, series, summarize(setup, series, transitions), "continuous", 0,
+    return Run(ms, pl, series, summarize(setup, series, transitions, slack), "continuous", 0,
                transitions, evaluations)

@@ -4,6 +4,7 @@ simulators, the supervisor and the report alike."""
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -12,8 +13,22 @@ from .timebase import on_grid
 from .vocabulary import COMPLETE, INITIAL_SPIN
 
 
+class Slack(NamedTuple):
+    """Where a simulated tether went slack (tension < 0): within `span` s after `time`
+    (s, the last sample the taut-tether model held at), the tension there (N)."""
+
+    time: float
+    span: float
+    tension: float
+
+    def describe(self) -> str:
+        where = f"within {self.span:.6g} s after" if self.span else "at"
+        return (f"slack tether {where} t = {self.time:.9g} s (tension {self.tension:.6g} N), "
+                "where the equations, a taut tether's, no longer describe the sling")
+
+
 def summarize(setup: MissionSetup, series: dict[str, np.ndarray],
-              transitions: list[tuple[str, float]]) -> dict:
+              transitions: list[tuple[str, float]], slack: Slack | None = None) -> dict:
     """Phases, mission time, tension peak and energies of a run.
 
     Parameters
@@ -22,6 +37,8 @@ def summarize(setup: MissionSetup, series: dict[str, np.ndarray],
     series : time series with at least t (s), tension (N), kinetic_energy,
         input_energy, braking_energy (J), theta_dot (rad/s), length (m).
     transitions : (phase name, start time s), in order.
+    slack : where a simulation found the tether slack (and stopped); such a run is
+        not complete.
 
     Returns
     -------
@@ -43,7 +60,7 @@ def summarize(setup: MissionSetup, series: dict[str, np.ndarray],
                   - (0.0 if i == 0 else np.interp(starts[name], t, series["input_energy"])))
         phases.append({"name": name, "start_s": on_grid(starts[name]),
                        "duration_s": on_grid(end - starts[name]), "input_energy_J": float(energy)})
-    completed = COMPLETE in starts
+    completed = COMPLETE in starts and slack is None
     mission_time = starts.get(COMPLETE, math.nan) - starts[INITIAL_SPIN]
     at_end = int(np.searchsorted(t, starts[COMPLETE])) if completed else len(t) - 1
     at_end = min(at_end, len(t) - 1)
@@ -65,6 +82,9 @@ def summarize(setup: MissionSetup, series: dict[str, np.ndarray],
         "final_hub_rate_rad_s": float(series["theta_dot"][at_end]),
         "final_length_m": float(series["length"][at_end]),
         "run_end_s": float(t[-1]),
+        "slack": None if slack is None else {"after_s": slack.time, "within_s": slack.span,
+                                             "tension_N": slack.tension,
+                                             "reason": f"{slack.describe()}: the run stopped"},
     }
 
 

@@ -27,6 +27,7 @@ from ..core.controller import HubRateControl
 from ..core.phases import prepare
 from ..core.plant import Plant
 from ..core.simulate import warm_up
+from ..core.summary import Slack
 from .drive import error_frame, ramped_down
 from .rig import CIA402, HUB, TETHER_ANGLE, WINCH, Rig
 from .scaling import Scaling
@@ -56,6 +57,7 @@ class EmulatedPlant:
         self.frozen: dict[str, tuple] = {}  # encoder -> (position, velocity) it reports
         self.silent = False
         self.moving = False  # held in the initial state until the first command
+        self.slack: str | None = None  # the first slack tether, described (core.summary.Slack)
         self.last_step = time.monotonic()
 
     # what the drives apply (each backend's)
@@ -99,6 +101,9 @@ class EmulatedPlant:
         torque, winch_rate = self.applied()
         applied = self.plant.step(self.dt, torque, winch_rate)
         self.torque = applied.torque
+        if self.plant.lowest_tension < 0.0 and self.slack is None:  # what the load cell
+            # shows the supervisor as it samples; the emulation's own record of it
+            self.slack = Slack(self.time, self.dt, self.plant.lowest_tension).describe()
         self.time += self.dt
         self.last_step = time.monotonic()
 
@@ -143,6 +148,7 @@ class EmulatedPlant:
         with self.lock:
             return {"wall": time.monotonic(), "time": self.time, **self.plant.state._asdict(),
                     "tension": self.plant.measure().tension, "torque": self.torque,
+                    "slack": self.slack,
                     **{f"{n}_state": state for n, state in self.drive_states().items()},
                     **self.counters()}
 

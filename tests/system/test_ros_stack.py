@@ -146,6 +146,18 @@ def test_a_tension_trip_holds_or_aborts_and_every_process_exits_cleanly(action):
         assert "mode abort: trip" in events
 
 
+def test_a_slack_tether_in_the_simulator_trips_and_the_sling_is_held():
+    """The simulator's tether goes slack in its first step (a reel accelerating faster
+    than the tether pulls, tests/unit/test_slack.py): the run is not complete, the
+    supervisor trips, on the simulator's report or on the slack sample that follows it
+    (whichever it hears first), and the sling is held."""
+    code, result = sling_run("lab_tabletop", "--set", "winch_accel_limit=1.0", timeout=120.0)
+    assert code == 1 and result["outcome"] == "tripped" and result["held"]
+    assert result["violations"][0].startswith(
+        ("simulator: slack tether within 0.01 s after t = 0 s", "slack tether: tension -"))
+    assert set(result["node_exit_codes"].values()) == {0}, result.get("node_logs")
+
+
 def test_motor_drivers_replace_the_simulator(tmp_path):
     """`--mode drivers`: a plant started apart from `sling run` (here the simulator
     process in realtime mode, standing in for motor drivers) serves the topics; the
