@@ -12,6 +12,8 @@
     torque_limit: .inf
     winch_rate_limit: .inf
     winch_accel_limit: .inf
+    command_delay: 0.0
+    torque_observer_gain: 0.0
     deploy_start_rate: 0.05
     deploy_end_rate: 0.05
     deploy_angle: 1.5707963267948966

@@ -45,6 +45,15 @@ SCHEMA: tuple[Param, ...] = (
     Param("winch_accel_limit", "m/s^2",
           "winch acceleration limit; .inf is an ideal winch that steps to the commanded rate",
           default=INF, low=0.0),
+    Param("command_delay", "periods", "control periods from a state to the moment the command "
+          "answering it acts (a rig's latency, measured on it; 0 for the simulator, which "
+          "applies each command at once); the controller commands the state it predicts for "
+          "then", default=0, kind=int, low=0.0, low_open=False, high=100.0),
+    Param("torque_observer_gain", "", "fraction of each period's hub surprise (the measured "
+          "rate against the model's prediction, as torque) added to the estimate of the torque "
+          "the model misses, a payload or hub other than the mission's; 0: off. Set "
+          "command_delay with it: an unmodelled delay reads as a surprise", default=0.0,
+          low=0.0, low_open=False, high=1.0),
     Param("deploy_start_rate", "rad/s",
           "hub rate at the start of deployment; null: final_rate", default=None, low=0.0,
           nullable=True, **FINITE),
@@ -90,6 +99,8 @@ class Mission:
     torque_limit: float
     winch_rate_limit: float
     winch_accel_limit: float
+    command_delay: int
+    torque_observer_gain: float
     deploy_start_rate: float
     deploy_end_rate: float
     deploy_angle: float

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
 from typing import NamedTuple
 
 from . import laws
@@ -12,7 +13,7 @@ from .config import Mission
 from .dynamics import SlingState, hub_swing_frequency, hub_torque_for
 from .phases import (EXACT, HubProfile, MissionSetup, PhaseSequence, Resolution, WinchSchedule,
                      prepare)
-from .plant import predict_rate
+from .plant import limit, predict_rate, state_after
 from .supervision import Sample
 from .vocabulary import MODE_ABORT, MODE_HOLD, MODE_RUN
 
@@ -34,10 +35,13 @@ class MissionController(PhaseSequence):
     mission's phase sequence (hold, resume and abort are the sequence's).
 
     Hub: a prescribed rate profile is realised by inverse dynamics over the step
-    (the profile's change as feedforward, plus FEEDBACK_GAIN of the rate error);
+    (the profile's change as feedforward, plus FEEDBACK_GAIN of the rate error), less
+    the torque the model misses, which an observer (torque_observer_gain > 0)
+    estimates from how far each period's hub rate fell from the model's prediction;
     constant power uses P/theta_dot. Winch: a length schedule is tracked the same
     way; a feedback law is evaluated on the measured state. The winch never reels
-    past final_length.
+    past final_length. With a command_delay of d periods, each command is computed
+    for the state the model predicts d periods on, under the commands in flight.
 
     Parameters
     ----------
@@ -54,6 +58,10 @@ class MissionController(PhaseSequence):
         self._rates = HubRateControl(setup)
         self._ideal = self._rates.model
         self._safe_hold = SafeHold(setup, self._rates)
+        self._delay = self.mission.command_delay
+        self._sent: deque[Command] = deque(maxlen=self._delay + 1)  # the last commands sent
+        self._last_state: SlingState | None = None  # the state the last command answered
+        self._missed = 0.0  # N m: the hub torque the model misses (the observer's estimate)
 
     def command(self, t: float, s: SlingState) -> Command:
         """The command answering a state.
@@ -70,8 +78,50 @@ class MissionController(PhaseSequence):
             tether angle (rad). Held or aborted: the safe hold (`safe_hold`).
         """
         if self.held or self.aborted:
+            self._sent.clear()
+            self._last_state = None
             return Command(*self._safe_hold.command(s), self.phase, 0.0)
         self._safe_hold.release()
+        self._observe(s)
+        t, s = self._ahead(t, s)
+        cmd = self._command(t, s)
+        self._sent.append(cmd)
+        return cmd
+
+    def _acting(self, k: int) -> Command:
+        """The command acting `k` periods from now (0: over the coming one) among those
+        sent: the one sent delay - k periods ago, or the first while none is that old."""
+        i = len(self._sent) - self._delay + k
+        return self._sent[max(i, 0)]
+
+    def _applied(self, s: SlingState, cmd: Command) -> tuple[float, float]:
+        """(torque, winch rate) the actuators apply of `cmd` in `s`, with the model's
+        missed torque: what the plant turns on, as the model sees it."""
+        a = limit(self.params, cmd.torque, cmd.winch_rate, s.theta_dot, s.length)
+        return a.torque + self._missed, a.winch_rate
+
+    def _observe(self, s: SlingState) -> None:
+        """The hub rate measured now against the model's prediction from the last state
+        under the command that acted since: torque_observer_gain of the difference, as
+        torque, joins the estimate of the torque the model misses."""
+        last, gain = self._last_state, self.mission.torque_observer_gain
+        self._last_state = s
+        if last is None or not self._sent or gain == 0.0:
+            return
+        acted = self._applied(last, self._acting(-1))
+        predicted = predict_rate(self._ideal, last, self.dt, *acted)
+        self._missed += gain * (s.theta_dot - predicted) / self._rates.slope
+
+    def _ahead(self, t: float, s: SlingState) -> tuple[float, SlingState]:
+        """The time and state when a command sent now acts: command_delay periods on,
+        under the commands in flight (none: now)."""
+        if not self._sent:
+            return t, s
+        for k in range(self._delay):
+            s = state_after(self._ideal, s, self.dt, *self._applied(s, self._acting(k)))
+        return t + self._delay * self.dt, s
+
+    def _command(self, t: float, s: SlingState) -> Command:
         ph, tau = self.update(t, s)
         dt, lf, p = self.dt, self.mission.final_length, self.params
         # Winch first: the hub's inverse dynamics depend on the rate it will reel at.
@@ -87,7 +137,8 @@ class MissionController(PhaseSequence):
         if isinstance(ph.hub, HubProfile):
             rate = ph.hub.rate
             torque = self._rates.torque_reaching(
-                s, u, rate(tau + dt) - (1.0 - FEEDBACK_GAIN) * (rate(tau) - s.theta_dot))
+                s, u, rate(tau + dt) - (1.0 - FEEDBACK_GAIN) * (rate(tau) - s.theta_dot)
+            ) - self._missed
         else:
             torque = laws.power_torque(ph.hub.power, s.theta_dot)
             if self._may_pass(s, torque, ph.hub.cap):  # land on the cap instead of passing it
@@ -165,6 +216,7 @@ class HubRateControl:
                                          torque_limit=math.inf, winch_rate_limit=math.inf)
         self.dt = setup.mission.control_period
         self._slope_cache: tuple | None = None  # (L, phi, slope) of _slope
+        self.slope = self.dt / self.model.hub_inertia  # the last found (rad/s per N m)
 
     def torque_reaching(self, s: SlingState, winch_rate: float, target_rate: float) -> float:
         """Inverse dynamics over one control period: the held torque after which the
@@ -182,6 +234,7 @@ class HubRateControl:
         slope = self._slope(s, guess, winch_rate, reached)
         if not slope > 0.0:  # cannot happen below the period limit the mission config enforces
             return guess
+        self.slope = slope
         return guess + (target_rate - reached) / slope
 
     def _slope(self, s: SlingState, guess: float, winch_rate: float, reached: float) -> float:

@@ -9,7 +9,9 @@ event at each phase end.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -38,6 +40,30 @@ UNITS = dict(zip(COLUMNS, ("s", "rad", "rad/s", "rad", "rad/s", "m", "m/s", "N",
 Progress = Callable[[float, str], None]  # (sim time s, phase name)
 
 
+@dataclass(frozen=True)
+class Disturbance:
+    """What the controller does not know of the sling it runs: the plant's payload mass
+    and hub inertia off the mission's by these fractions, and commands that act `delay`
+    control periods after the state they answer (the first command is held until then,
+    as a rig holds its initial state)."""
+
+    mass_error: float = 0.0
+    inertia_error: float = 0.0
+    delay: int = 0
+
+    def __post_init__(self):
+        for name in ("mass_error", "inertia_error"):
+            if not -1.0 < getattr(self, name) < math.inf:
+                raise SlingError(f"{name} = {getattr(self, name)!r}: a fraction in (-1, .inf)")
+        if not (isinstance(self.delay, int) and self.delay >= 0):
+            raise SlingError(f"delay = {self.delay!r}: a whole number of periods >= 0")
+
+    def plant(self, p: PlantParams) -> PlantParams:
+        """The disturbed plant of the sling `p`."""
+        return dataclasses.replace(p, payload_mass=p.payload_mass * (1.0 + self.mass_error),
+                                   hub_inertia=p.hub_inertia * (1.0 + self.inertia_error))
+
+
 @dataclass
 class Run:
     """A finished run: time series (one array per COLUMNS entry) and its summary."""
@@ -53,7 +79,7 @@ class Run:
 
 
 def simulate(ms: Mission | MissionSetup, extend: float = 0.0, progress: Progress | None = None,
-             progress_every: int = 2000) -> Run:
+             progress_every: int = 2000, disturbance: Disturbance = Disturbance()) -> Run:
     """Closed-loop offline run at the mission's control period.
 
     Parameters
@@ -61,6 +87,7 @@ def simulate(ms: Mission | MissionSetup, extend: float = 0.0, progress: Progress
     ms : the mission, or its MissionSetup.
     extend : seconds run on after completion, holding the final state.
     progress : called every `progress_every` steps with (sim time s, phase).
+    disturbance : a plant other than the controller's model, late commands.
 
     Returns
     -------
@@ -69,9 +96,10 @@ def simulate(ms: Mission | MissionSetup, extend: float = 0.0, progress: Progress
     """
     setup = prepare(ms)
     ms, pl, ic = setup.mission, setup.plan, setup.initial
-    plant = Plant(setup.params, ic.state, ic.input_energy)
+    plant = Plant(disturbance.plant(setup.params), ic.state, ic.input_energy)
     ctrl = MissionController(setup)
     dt, t_limit = ms.control_period, ic.time + run_time_limit(pl.mission_time, ms.control_period)
+    in_transit: deque = deque()  # commands on their way to the plant
     rows: list[tuple] = []
     stop_at = math.inf
     slack = None
@@ -86,13 +114,15 @@ def simulate(ms: Mission | MissionSetup, extend: float = 0.0, progress: Progress
         if meas.tension < 0.0:  # slack at this sample (the first: the start was slack)
             slack = Slack(t, 0.0, meas.tension)
             break
-        if ctrl.complete and stop_at == math.inf:
-            stop_at = t + extend
+        if ctrl.complete and stop_at == math.inf:  # (completed as the last command acts)
+            stop_at = dict(ctrl.transitions)[COMPLETE] + extend
         if t >= stop_at - 1e-9 * dt or (stop_at == math.inf and t > t_limit):
             break
         if progress and k % progress_every == 0:
             progress(t, cmd.phase)
-        plant.step(dt, cmd.torque, cmd.winch_rate)
+        in_transit.append(cmd)
+        acting = in_transit.popleft() if len(in_transit) > disturbance.delay else in_transit[0]
+        plant.step(dt, acting.torque, acting.winch_rate)
         k += 1
         if plant.lowest_tension < 0.0:  # the taut-tether model ends here: so does the run
             slack = Slack(t, dt, plant.lowest_tension)

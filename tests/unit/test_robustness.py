@@ -1,0 +1,88 @@
+"""The controller on a sling it does not know exactly (core.simulate.Disturbance): the
+hub's torque observer against a payload other than the mission's, and the prediction
+over a declared command delay. bench/robustness.py is the Monte Carlo."""
+import numpy as np
+import pytest
+
+from sling_ros.core.config import ConfigError
+from sling_ros.core.errors import SlingError
+from sling_ros.core.simulate import Disturbance, simulate
+from tests.conftest import closed_loop, mission
+
+DAMPED = {"deploy_law": "damped"}
+
+
+def hub_rate_error(run) -> float:
+    """The largest hub-rate error (fraction of the deployment's rate) while deploying."""
+    s = run.series
+    deploying = s["t"] <= run.summary["mission_time_s"]
+    return float(np.abs(s["theta_dot"][deploying] / run.mission.final_rate - 1.0).max())
+
+
+def test_a_lighter_payload_than_the_missions_is_found_by_the_torque_observer():
+    """20 % lighter: the inverse dynamics' torque is 20 % too high for the tether's pull
+    (10^7 N m on a 2.5e8 kg m^2 hub), which without the observer runs the hub away and
+    slackens the tether; with it the hub holds its rate."""
+    lighter = Disturbance(mass_error=-0.2)
+    blind = simulate(mission("paper_fig2", **DAMPED), extend=1000.0, disturbance=lighter)
+    assert not blind.summary["completed"] and blind.summary["slack"]
+    seen = simulate(mission("paper_fig2", **DAMPED, torque_observer_gain=0.25), extend=1000.0,
+                    disturbance=lighter)
+    assert seen.summary["completed"]
+    assert hub_rate_error(seen) < 0.01
+    own_nominal = 0.8 * seen.summary["nominal_tension_N"]
+    assert seen.summary["peak_tension_N"] <= 1.05 * own_nominal
+
+
+def test_the_observer_changes_nothing_on_the_missions_own_sling():
+    exact = closed_loop("paper_fig2", 0.0, **DAMPED)
+    observed = closed_loop("paper_fig2", 0.0, **DAMPED, torque_observer_gain=0.25)
+    assert observed.steps == exact.steps
+    assert np.allclose(observed.series["phi"], exact.series["phi"], rtol=0.0, atol=1e-9)
+
+
+def test_a_declared_delay_is_predicted_over():
+    """Commands acting 2 periods late, declared: the controller commands the state it
+    predicts for then, and the run is the undelayed one's but for the start, where the
+    first command holds for 3 periods instead of 1 (a 3e-6 rad difference by the third
+    sample, which the libration carries to ~1e-3 rad)."""
+    ms = mission("paper_fig2", **DAMPED)
+    undelayed = simulate(ms)
+    late = simulate(ms.replace(command_delay=2), disturbance=Disturbance(delay=2))
+    assert late.summary["completed"]
+    assert late.steps == undelayed.steps
+    assert np.array_equal(late.series["phi"][:2], undelayed.series["phi"][:2])
+    assert np.abs(late.series["phi"] - undelayed.series["phi"]).max() < 2e-3
+    assert late.summary["peak_tension_N"] == pytest.approx(undelayed.summary["peak_tension_N"],
+                                                           rel=1e-3)
+
+
+def test_an_undeclared_delay_is_what_the_fig2_law_cannot_take():
+    """The same 2 periods, undeclared: the paper's constant-angle law lets the tether
+    wrap around the hub after the deployment; declared, it librates as in Fig. 2."""
+    def widest(run):
+        return float(np.abs(run.series["phi"]).max())
+    undeclared = simulate(mission("paper_fig2"), extend=4400.0, disturbance=Disturbance(delay=2))
+    declared = simulate(mission("paper_fig2", command_delay=2), extend=4400.0,
+                        disturbance=Disturbance(delay=2))
+    assert widest(undeclared) > np.pi
+    assert widest(declared) == pytest.approx(widest(closed_loop("paper_fig2", 4400.0)), abs=1e-3)
+
+
+@pytest.mark.parametrize("kwargs,words", [
+    ({"mass_error": -1.0}, "mass_error = -1.0"), ({"inertia_error": float("nan")}, "inertia_error"),
+    ({"delay": 1.5}, "delay = 1.5"), ({"delay": -1}, "delay = -1"),
+])
+def test_a_disturbance_out_of_range_is_named(kwargs, words):
+    with pytest.raises(SlingError, match=words):
+        Disturbance(**kwargs)
+
+
+@pytest.mark.parametrize("overrides,words", [
+    ({"command_delay": 1.5}, "command_delay = 1.5: must be a whole number"),
+    ({"command_delay": -1}, "command_delay = -1"),
+    ({"torque_observer_gain": 2.0}, "torque_observer_gain = 2"),
+])
+def test_controller_keys_out_of_range_are_refused(overrides, words):
+    with pytest.raises(ConfigError, match=words):
+        mission("paper_fig2", **overrides)
