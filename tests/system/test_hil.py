@@ -68,6 +68,10 @@ def wait_for_deployment(runs: Path, run: subprocess.Popen, timeout: float = 60.0
             if any(s["length"] > 0.1 for s in emulator_states(log.parent)):
                 return
         time.sleep(0.1)
+    if run.poll() is not None:  # it ended first: say why (its result is on stdout)
+        out, err = run.communicate()
+        pytest.fail(f"sling run ended (exit {run.returncode}) before the winch paid out 0.1 m: "
+                    f"{out.strip()[-2000:]} {err.strip()[-2000:]}")
     pytest.fail(f"the winch did not pay out 0.1 m within {timeout:g} s")
 
 
