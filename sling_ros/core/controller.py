@@ -61,6 +61,7 @@ class MissionController(PhaseSequence):
         self._delay = self.mission.command_delay
         self._sent: deque[Command] = deque(maxlen=self._delay + 1)  # the last commands sent
         self._last_state: SlingState | None = None  # the state the last command answered
+        self._last_t: float | None = None  # and its time
         self._missed = 0.0  # N m: the hub torque the model misses (the observer's estimate)
 
     def command(self, t: float, s: SlingState) -> Command:
@@ -82,7 +83,10 @@ class MissionController(PhaseSequence):
             self._last_state = None
             return Command(*self._safe_hold.command(s), self.phase, 0.0)
         self._safe_hold.release()
+        if self._sent and t == self._last_t and s == self._last_state:  # offered again:
+            return self._sent[-1]  # (a lockstep resend) the same answer, not another period
         self._observe(s)
+        self._last_t = t
         t, s = self._ahead(t, s)
         cmd = self._command(t, s)
         self._sent.append(cmd)

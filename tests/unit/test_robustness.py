@@ -86,3 +86,21 @@ def test_a_disturbance_out_of_range_is_named(kwargs, words):
 def test_controller_keys_out_of_range_are_refused(overrides, words):
     with pytest.raises(ConfigError, match=words):
         mission("paper_fig2", **overrides)
+
+
+def test_a_state_answered_twice_gets_the_same_command():
+    """A lockstep simulator offers an unanswered state again: the second answer must not
+    count as another period, for the observer or for the commands in flight."""
+    from sling_ros.core.controller import MissionController
+    from sling_ros.core.phases import prepare
+    from sling_ros.core.plant import Plant
+    setup = prepare(mission("paper_fig2", **DAMPED, command_delay=2, torque_observer_gain=0.25))
+    runs = []
+    for answers in (1, 2):
+        plant, ctrl = Plant(setup.params, setup.initial.state), MissionController(setup)
+        for k in range(50):
+            cmds = [ctrl.command(float(k), plant.state) for _ in range(answers)]
+            assert all(c == cmds[0] for c in cmds)
+            plant.step(1.0, cmds[0].torque, cmds[0].winch_rate)
+        runs.append(plant.state)
+    assert runs[0] == runs[1]
