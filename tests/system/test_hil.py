@@ -90,7 +90,7 @@ def test_the_lab_mission_through_the_stack_ends_honestly_and_leaves_the_rig_stop
     out = subprocess.run(hil(tmp_path, backend), capture_output=True, text=True, timeout=240)
     result = json.loads(out.stdout)
     why = (result.get("error"), result.get("violations"), out.stderr[-2000:])
-    assert OUTCOME_CODES.get(result["outcome"]) == out.returncode, why
+    assert OUTCOME_CODES.get(result.get("outcome")) == out.returncode, why
     # The CAN backends complete, a loaded host too: the loop's nodes and the emulator
     # run under SCHED_FIFO (bench/hil_loop.py: on the default scheduler, with a core
     # busy, CiA-402 tripped and ODrive missed deadlines). ros2_control's commands come
