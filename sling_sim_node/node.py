@@ -38,10 +38,9 @@ from sensor_msgs.msg import JointState
 from sling_ros.core.controller import SafeHold
 from sling_ros.core.errors import CommandError
 from sling_ros.core.phases import prepare
-from sling_ros.core.plant import Plant
+from sling_ros.core.plant import Plant, Slack
 from sling_ros.core.safety import CommandTiming, LatencyHistogram
 from sling_ros.core.simulate import warm_up
-from sling_ros.core.summary import Slack
 from sling_ros.core.timebase import nanoseconds, sample_time
 from sling_ros.core.vocabulary import REALTIME
 from sling_ros.nodes import CONTROLLER, SIM, command_timeout
@@ -144,9 +143,9 @@ class SimNode(Node):
             self.clamped += 1
             self.last_problem = f"command clamped by {', '.join(applied.clamped)}"
         self.k += 1
-        if self.plant.lowest_tension < 0.0 and self.slack is None:
-            self.slack = Slack(self.now - self.dt, self.dt, self.plant.lowest_tension)
-            self.get_logger().error(self.slack.describe())
+        if self.slack is None and (slack := self.plant.slack(self.now - self.dt, self.dt)):
+            self.slack = slack
+            self.get_logger().error(slack.describe())
             self.report()  # now, not at the next report: the supervisor trips on it
         return True
 

@@ -40,6 +40,20 @@ class Applied(NamedTuple):
     clamped: tuple[str, ...]
 
 
+class Slack(NamedTuple):
+    """Where a simulated tether went slack (tension < 0): within `span` s after `time`
+    (s, the last sample the taut-tether model held at), the tension there (N)."""
+
+    time: float
+    span: float
+    tension: float
+
+    def describe(self) -> str:
+        where = f"within {self.span:.6g} s after" if self.span else "at"
+        return (f"slack tether {where} t = {self.time:.9g} s (tension {self.tension:.6g} N), "
+                "where the equations, a taut tether's, no longer describe the sling")
+
+
 class Measurement(NamedTuple):
     """What the sensors read at the plant's current instant."""
 
@@ -125,6 +139,11 @@ class Plant:
         the first step). Below 0 the tether went slack: the equations, of a taut tether,
         no longer describe the sling, and the offline runs stop there."""
         return float(self._y[_TMIN])
+
+    def slack(self, t: float, dt: float) -> Slack | None:
+        """The slack of the last step, taken from `t` (s) for `dt` s; None: taut."""
+        low = self.lowest_tension
+        return Slack(t, dt, low) if low < 0.0 else None
 
     def measure(self) -> Measurement:
         """The sensors' reading now: state, held torque, tension, power, energies."""

@@ -25,9 +25,9 @@ from .dynamics import (PlantParams, SlingState, accelerations, hub_swing_frequen
 from .errors import SlingError
 from .phases import (HubProfile, MissionSetup, Phase, WinchSchedule, build_phases, hold_phase,
                      prepare)
-from .plant import Plant, limit
+from .plant import Plant, Slack, limit
 from .planner import Plan
-from .summary import Slack, summarize
+from .summary import summarize
 from .timebase import run_time_limit, sample_time
 from .vocabulary import COMPLETE, PHASES
 
@@ -124,8 +124,8 @@ def simulate(ms: Mission | MissionSetup, extend: float = 0.0, progress: Progress
         acting = in_transit.popleft() if len(in_transit) > disturbance.delay else in_transit[0]
         plant.step(dt, acting.torque, acting.winch_rate)
         k += 1
-        if plant.lowest_tension < 0.0:  # the taut-tether model ends here: so does the run
-            slack = Slack(t, dt, plant.lowest_tension)
+        slack = plant.slack(t, dt)
+        if slack:  # the taut-tether model ends here: so does the run
             break
     series = {c: np.array(col) for c, col in zip(COLUMNS, zip(*rows))}
     return Run(ms, pl, series, summarize(setup, series, ctrl.transitions, slack), "closed_loop",

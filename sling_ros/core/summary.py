@@ -4,27 +4,13 @@ simulators, the supervisor and the report alike."""
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import numpy as np
 
 from .phases import MissionSetup
+from .plant import Slack
 from .timebase import on_grid
 from .vocabulary import COMPLETE, INITIAL_SPIN
-
-
-class Slack(NamedTuple):
-    """Where a simulated tether went slack (tension < 0): within `span` s after `time`
-    (s, the last sample the taut-tether model held at), the tension there (N)."""
-
-    time: float
-    span: float
-    tension: float
-
-    def describe(self) -> str:
-        where = f"within {self.span:.6g} s after" if self.span else "at"
-        return (f"slack tether {where} t = {self.time:.9g} s (tension {self.tension:.6g} N), "
-                "where the equations, a taut tether's, no longer describe the sling")
 
 
 def summarize(setup: MissionSetup, series: dict[str, np.ndarray],

@@ -27,7 +27,6 @@ from ..core.controller import HubRateControl
 from ..core.phases import prepare
 from ..core.plant import Plant
 from ..core.simulate import warm_up
-from ..core.summary import Slack
 from .drive import error_frame, ramped_down
 from .rig import CIA402, HUB, TETHER_ANGLE, WINCH, Rig
 from .scaling import Scaling
@@ -57,7 +56,7 @@ class EmulatedPlant:
         self.frozen: dict[str, tuple] = {}  # encoder -> (position, velocity) it reports
         self.silent = False
         self.moving = False  # held in the initial state until the first command
-        self.slack: str | None = None  # the first slack tether, described (core.summary.Slack)
+        self.slack: str | None = None  # the first slack tether, described (core.plant.Slack)
         self.last_step = time.monotonic()
 
     # what the drives apply (each backend's)
@@ -101,9 +100,9 @@ class EmulatedPlant:
         torque, winch_rate = self.applied()
         applied = self.plant.step(self.dt, torque, winch_rate)
         self.torque = applied.torque
-        if self.plant.lowest_tension < 0.0 and self.slack is None:  # what the load cell
-            # shows the supervisor as it samples; the emulation's own record of it
-            self.slack = Slack(self.time, self.dt, self.plant.lowest_tension).describe()
+        slack = self.slack is None and self.plant.slack(self.time, self.dt)
+        if slack:  # the supervisor sees it in the load cell's samples; recorded here too
+            self.slack = slack.describe()
         self.time += self.dt
         self.last_step = time.monotonic()
 

@@ -36,7 +36,7 @@ TOPICS = tuple(TOPIC_TYPES)
 SIM_TIME_KEY = "sim_time_s"  # sim time in the simulator's status, mission time in the supervisor's
 WATCHDOG_EVENTS_KEY = "watchdog_events"  # the simulator's command watchdog: times it fired
 PACING_KEY_PREFIX = "pacing_jitter_"  # the realtime simulator's timer: _p50_ms, _p99_ms, _max_ms
-SLACK_KEY = "slack"  # the simulator's first slack tether (core.summary.Slack), which trips
+SLACK_KEY = "slack"  # the simulator's first slack tether (core.plant.Slack), which trips
 
 
 def recorded_count_key(topic: str) -> str:
