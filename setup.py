@@ -55,6 +55,12 @@ setup(
         "canopen==2.4.1",
         "python-can==4.6.1",
         "python-can-remote==0.3.0",
+        # sling study: its table as Parquet, its progress bar, and a Dask cluster's
+        # executor for a study bigger than one machine
+        "pyarrow==26.0.1",
+        "tqdm==4.70.1",
+        "dask==2026.8.0",
+        "distributed==2026.8.0",
     ],
     extras_require={
         "test": ["pytest==9.2.0", "pytest-timeout==2.4.0", "sympy==1.14.0",

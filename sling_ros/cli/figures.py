@@ -10,6 +10,9 @@ matplotlib.use("Agg")
 matplotlib.rcParams["svg.fonttype"] = "none"  # SVG text stays text: searchable, editable
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
+
+from ..core.config import PARAMS  # noqa: E402
 
 from ..core.vocabulary import DEPLOYMENT, FINAL_SPIN, INITIAL_SPIN  # noqa: E402
 
@@ -260,4 +263,51 @@ def plot_telemetry(t: np.ndarray, fields: dict[str, np.ndarray], phases: list[di
         ax.set_xlabel(tlabel)
     fig.suptitle(title, x=0.02, ha="left", fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.96))
+    return _save(fig, paths)
+
+
+def _few_ticks(ax, x: bool = True) -> None:
+    """Plain tick labels, few enough on x not to run into each other."""
+    for axis in ("xy" if x else "y"):
+        getattr(ax, f"{axis}axis").set_major_locator(MaxNLocator(5))
+        ax.ticklabel_format(axis=axis, useOffset=False, style="plain")
+    ax.grid(alpha=0.3)
+
+
+def plot_study(rows: list[dict], varies, paths, title: str) -> list[Path]:
+    """A study at a glance: histograms of the completed runs' peak tension (over the
+    nominal) and mission time, and the peak tension against each varied key (failed
+    runs as red crosses where they had a peak)."""
+    done = [r for r in rows if r["completed"]]
+    n = 2 + len(varies)
+    cols = min(n, 3)
+    fig, axes = plt.subplots(-(-n // cols), cols, figsize=(4.6 * cols, 3.6 * -(-n // cols)),
+                             squeeze=False, layout="constrained")
+    axes = axes.ravel()
+    hours = bool(done) and max(r["mission_time_s"] for r in done) > 4 * 3600
+    for ax, key, label, scale in ((axes[0], "peak_to_nominal", "peak tension / nominal", 1.0),
+                                  (axes[1], "mission_time_s",
+                                   "mission time (h)" if hours else "mission time (s)",
+                                   1 / 3600 if hours else 1.0)):
+        values = np.array([r[key] for r in done], float) * scale
+        ax.hist(values[np.isfinite(values)], bins=min(40, max(5, len(done) // 5)), color=RUN)
+        ax.set_xlabel(label)
+        ax.set_ylabel("completed runs")
+        _few_ticks(ax)
+    for ax, v in zip(axes[2:], varies):
+        for group, style in ((done, dict(color=RUN, marker="o", s=12, label="completed")),
+                             ([r for r in rows if not r["completed"]
+                               and math.isfinite(r["peak_to_nominal"])],
+                              dict(color=TRIP, marker="x", s=24, label="failed"))):
+            if group:
+                ax.scatter([r[v.key] for r in group], [r["peak_to_nominal"] for r in group],
+                           **style)
+        unit = PARAMS[v.key].unit
+        ax.set_xlabel(f"{v.key} ({unit})" if unit else v.key)
+        ax.set_ylabel("peak tension / nominal")
+        _few_ticks(ax, x=PARAMS[v.key].kind is not str)
+        ax.legend(fontsize="small")
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    fig.suptitle(title)
     return _save(fig, paths)

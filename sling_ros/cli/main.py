@@ -6,6 +6,8 @@
     sling run      --config FILE [--set key=value]... [--json] [--mode lockstep|realtime]
     sling report   [RUN_OR_BAG] [--out DIR] [--compare] [--layout full|paper] [--json]
     sling replay   RUN_OR_BAG [--config FILE] [--set key=value]... [--tolerance X] [--ros]
+    sling study    --config FILE --vary KEY=DIST... [--runs N] [--seed S] [--workers W]
+                   [--dask ADDRESS] [--out DIR] [--json]
     sling params   --config FILE [--set key=value]...    (a ROS params file)
     sling emulate  --config FILE --rig FILE
     sling param    KEY=VALUE... --domain ID   (the supervisor's limits, while it runs)
@@ -30,6 +32,7 @@ from ..core.timebase import on_grid
 from ..core.vocabulary import LOCKSTEP, PHASES, RUN_MODES
 from ..nodes import REALTIME_PRIORITY
 from .report import LAYOUTS
+from .study import add_study_command
 from .text import fmt_si, fmt_time
 
 
@@ -483,6 +486,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", metavar="FILE.csv", help="write the time series (SI units, named in "
                                                      "the header)")
     p.set_defaults(func=cmd_simulate)
+    add_study_command(command)
     p = command("run", "run the ROS stack (simulator or drivers, controller, supervisor, "
                        "recorder)", epilog=EXIT_CODES_TEXT)
     _mission_args(p)
