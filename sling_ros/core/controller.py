@@ -137,7 +137,7 @@ class MissionController(PhaseSequence):
         gap = lf - s.length
         u = min(u, gap / dt)
         if math.isfinite(p.winch_accel_limit):  # brake in time to stop at final_length
-            u = min(u, math.sqrt(2.0 * p.winch_accel_limit * max(gap, 0.0)))
+            u = min(u, stopping_rate(s.length_rate, gap, p.winch_accel_limit, dt))
         if isinstance(ph.hub, HubProfile):
             rate = ph.hub.rate
             torque = self._rates.torque_reaching(
@@ -158,6 +158,23 @@ class MissionController(PhaseSequence):
         swing = hub_swing_frequency(m, r, inertia, s.length, max(s.theta_dot, 1e-12))
         reach = self.dt * torque / whole + torque / (inertia * swing)
         return s.theta_dot + min(reach, self.dt * torque / inertia) >= cap
+
+
+def stopping_rate(rate: float, gap: float, accel: float, dt: float) -> float:
+    """The fastest reel-out rate (m/s) to command now, the reel at `rate`, so that it
+    can still stop within `gap` (m) at `accel` (m/s^2): this period's ramp to the
+    command counted, or the line reaches its end stop still moving."""
+    def room(u):  # travel this period, ramping from `rate` to u, plus the stop from there
+        ramp = min(abs(u - rate) / accel, dt)
+        end = rate + math.copysign(accel * ramp, u - rate)
+        return 0.5 * (rate + end) * ramp + end * (dt - ramp) + 0.5 * end * end / accel
+    low, high = 0.0, math.sqrt(2.0 * accel * max(gap, 0.0))  # (room grows with u)
+    if room(high) <= gap:
+        return high
+    for _ in range(50):
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if room(mid) <= gap else (low, mid)
+    return low
 
 
 class Answer(NamedTuple):
