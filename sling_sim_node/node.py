@@ -38,7 +38,7 @@ from sensor_msgs.msg import JointState
 from sling_ros.core.controller import SafeHold
 from sling_ros.core.errors import CommandError
 from sling_ros.core.phases import prepare
-from sling_ros.core.plant import Plant, Slack
+from sling_ros.core.plant import Slack
 from sling_ros.core.safety import CommandTiming, LatencyHistogram
 from sling_ros.core.simulate import warm_up
 from sling_ros.core.timebase import nanoseconds, sample_time
@@ -62,7 +62,7 @@ class SimNode(Node):
         self.mode, self.rtf = opts["mode"], opts["real_time_factor"]
         setup = prepare(self.mission)
         ic = setup.initial
-        self.plant = Plant(setup.params, ic.state, ic.input_energy)
+        self.plant = setup.plant()
         warm_up(setup)  # the compiled kernel loaded before the start, not on the clock
         self.t0, self.dt, self.k = ic.time, self.mission.control_period, 0
         self.command = (0.0, 0.0)  # held in realtime mode

@@ -10,6 +10,7 @@
     control_period: 0.01
     power_limit: .inf
     torque_limit: .inf
+    spin_up: "docked"
     winch_rate_limit: 0.5
     winch_accel_limit: .inf
     command_delay: 0.0

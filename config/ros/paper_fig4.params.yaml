@@ -10,6 +10,7 @@
     control_period: 1.0
     power_limit: .inf
     torque_limit: .inf
+    spin_up: "docked"
     winch_rate_limit: .inf
     winch_accel_limit: .inf
     command_delay: 0.0

@@ -177,7 +177,10 @@ def summary_text(summary: dict, title: str) -> str:
              f"  input energy      {fmt_si(summary['input_energy_J'], 'J')}",
              f"  tether braking    {fmt_si(summary['tether_braking_energy_J'], 'J')}"]
     if summary.get("slack"):  # the supervisor's summary has none: it trips on slack instead
-        lines.append(f"  SLACK             {summary['slack']['reason']}")
+        label = "SLACK" if summary["slack"].get("angle_rad") is None else "WRAPPED"
+        lines.append(f"  {label:<18}{summary['slack']['reason']}")
+    if summary.get("end_state_missed"):
+        lines.append(f"  NOT AT END STATE  {summary['end_state_missed']}")
     return "\n".join(lines)
 
 

@@ -20,7 +20,7 @@ from .dynamics import hub_swing_frequency
 from .errors import ConfigError
 from .schema import INF, REQUIRED, Param, fmt
 from .vocabulary import (CONTROL_I_SCENARIOS, DEPLOY_DAMPED, DEPLOY_LAWS, DEPLOY_MEASURED,
-                         SCENARIOS)
+                         SCENARIOS, SPIN_DOCKED, SPIN_UPS)
 
 CONTROL_PERIOD_MIN = 1e-5  # s (100 kHz): below it a mission is not a control loop
 MAX_STEPS = 1e8  # control periods a planned mission may take (about 20 min offline at 10 us)
@@ -41,6 +41,10 @@ SCHEMA: tuple[Param, ...] = (
           default=INF, low=0.0),
     Param("torque_limit", "N m", "hub motor torque limit; .inf is an ideal motor",
           default=INF, low=0.0),
+    Param("spin_up", "", "a torque-limited spin-up from rest: docked, the retracted payload "
+          "latched at the rim (a rigid body, released when the reel first pays out), or free "
+          "on its initial_length of tether (which a hard spin-up swings over the hub)",
+          default=SPIN_DOCKED, kind=str, choices=SPIN_UPS),
     Param("winch_rate_limit", "m/s", "winch reel-out rate limit", default=INF, low=0.0),
     Param("winch_accel_limit", "m/s^2",
           "winch acceleration limit; .inf is an ideal winch that steps to the commanded rate",
@@ -97,6 +101,7 @@ class Mission:
     control_period: float
     power_limit: float
     torque_limit: float
+    spin_up: str
     winch_rate_limit: float
     winch_accel_limit: float
     command_delay: int

@@ -21,9 +21,10 @@ from .damping import damped_rate, mission_gains
 from .dynamics import PlantParams, SlingState, kinetic_energy
 from .errors import ConfigError
 from .planner import Plan, control_i_deployment_time, plan
+from .plant import Plant
 from .schema import fmt
 from .vocabulary import (ABORTED, COMPLETE, DEPLOY_SCHEDULED, DEPLOYMENT, FINAL_SPIN,
-                         INITIAL_SPIN)
+                         INITIAL_SPIN, SPIN_DOCKED)
 
 LENGTH_TOL = 1e-9  # deployment ends within this fraction of final_length
 RATE_TOL = 1e-6  # a rate-ended phase ends within this fraction of its target rate
@@ -233,7 +234,11 @@ def build_phases(ms: Mission, pl: Plan, sampled: bool = True) -> tuple[PhaseFact
         if ms.unlimited_power:  # Control III: constant acceleration, L = L_f (Eqs. 16-18)
             a = pl.final_spin_accel
             hub = HubProfile(w1, a, wf)
-            return Phase(FINAL_SPIN, hub, _hold(lf), End(End.TIME, (wf - w1) / a),
+            # an ideal motor is on the profile's end at its time; a torque-limited one
+            # lags it (the tether's torque), and the spin ends when the hub is there
+            end = (End(End.TIME, (wf - w1) / a) if math.isinf(ms.torque_limit)
+                   else End(End.RATE, wf))
+            return Phase(FINAL_SPIN, hub, _hold(lf), end,
                          lambda tau, s: laws.control_iii_angle(r, lf, a, hub.rate(tau)))
 
         def angle(tau, s):  # Eq. 16 at the Eq. 44 acceleration of the moment
@@ -278,13 +283,24 @@ class MissionSetup:
     phases: tuple[PhaseFactory, ...]
     initial: InitialConditions
 
+    @property
+    def docked(self) -> bool:
+        """The spin-up starts with the payload latched at the rim (see Plant)."""
+        return math.isfinite(self.mission.torque_limit) and self.mission.spin_up == SPIN_DOCKED
+
+    def plant(self, params: PlantParams | None = None) -> Plant:
+        """The plant at the mission's start (`params`: another plant than the model's)."""
+        ic = self.initial
+        return Plant(params or self.params, ic.state, ic.input_energy, docked=self.docked)
+
 
 def prepare(ms: Mission | MissionSetup) -> MissionSetup:
     """Plan the mission and find where it starts (a MissionSetup is returned as it is).
 
     With a torque-limited motor the hub starts at rest and the initial spin is
-    simulated. With an ideal motor the retracted sling is spun up as a rigid body
-    (the paper): instantly for unlimited power, in KE/P seconds at constant power;
+    simulated: the payload docked at the rim (a rigid body, as the planner has it)
+    or, with spin_up free, on its short tether. With an ideal motor the retracted
+    sling is spun up as a rigid body (the paper): instantly for unlimited power, in KE/P seconds at constant power;
     the simulation then starts at the deployment with the tether at its nominal
     angle (deploy_angle; Eq. 39/42 or Eq. 43 for constrained power), phi_dot = 0.
 

@@ -40,18 +40,31 @@ class Applied(NamedTuple):
     clamped: tuple[str, ...]
 
 
+# Past 90 deg from the radial at its exit point the tether lies on the hub's rim: it
+# wraps, which the model (a fixed exit point) does not describe. The paper deploys at
+# 90 deg, where a law overshoots by microradians and a free libration swings back to
+# about 90 deg: within 1 deg more the exit point moves by under 2 % of the radius,
+# which the model may ignore; beyond it the run stops.
+WRAP_ANGLE = math.radians(91.0)
+
+
 class Slack(NamedTuple):
-    """Where a simulated tether went slack (tension < 0): within `span` s after `time`
-    (s, the last sample the taut-tether model held at), the tension there (N)."""
+    """Where a simulated tether left the taut-tether model: slack (tension < 0) or,
+    with an `angle`, wrapping on the hub (|phi| past WRAP_ANGLE); within `span` s after
+    `time` (s, the last sample the model held at), the tension there (N)."""
 
     time: float
     span: float
     tension: float
+    angle: float | None = None  # (rad) the tether's angle, when it wrapped
 
     def describe(self) -> str:
         where = f"within {self.span:.6g} s after" if self.span else "at"
-        return (f"slack tether {where} t = {self.time:.9g} s (tension {self.tension:.6g} N), "
-                "where the equations, a taut tether's, no longer describe the sling")
+        what = (f"slack tether {where} t = {self.time:.9g} s (tension {self.tension:.6g} N)"
+                if self.angle is None else
+                f"tether wrapping on the hub {where} t = {self.time:.9g} s (angle "
+                f"{self.angle:.6g} rad, past 91 deg)")
+        return what + ", where the equations, a taut tether's, no longer describe the sling"
 
 
 class Measurement(NamedTuple):
@@ -114,19 +127,35 @@ class Plant:
     ramps at it, the switch to the held rate split exactly inside the step. The
     reel stops dead at the tether's end.
 
+    A docked plant is the retracted payload latched at the hub's rim: one rigid body
+    that the torque alone spins (exactly, at constant torque over the step), its
+    tether unloaded and the latch taking the payload's centripetal load, which the
+    tension sensor then reads. The first step that pays the reel out releases it,
+    the payload co-rotating with the hub (phi_dot = 0, L_dot = 0).
+
     Parameters
     ----------
     params : the sling and its limits.
     state : the initial state.
     input_energy, braking_energy : the ledger's initial integrals (J).
+    docked : the payload starts latched (its tether angle and length held).
     """
 
     def __init__(self, params: PlantParams, state: SlingState, input_energy: float = 0.0,
-                 braking_energy: float = 0.0):
+                 braking_energy: float = 0.0, docked: bool = False):
         self.params = params
         self._packed = params.packed
         self._y = np.array([*map(float, state), input_energy, braking_energy, 0.0,
                             state.length_rate, math.inf], dtype=float)
+        self.docked = docked
+        if docked:
+            self._y[[_PHD, _LD, _TARGET]] = 0.0  # latched: co-rotating, the reel held
+            rigid = self._y.copy()
+            rigid[_WD] = 1.0
+            self._rigid_inertia = 2.0 * kinetic_energy_of(self._packed, rigid)
+            # the payload's distance from the axis, from its share of that inertia
+            self._radius = math.sqrt((self._rigid_inertia - params.hub_inertia)
+                                     / params.payload_mass)
         self._energy0 = kinetic_energy_of(self._packed, self._y) - input_energy + braking_energy
 
     @property
@@ -141,14 +170,19 @@ class Plant:
         return float(self._y[_TMIN])
 
     def slack(self, t: float, dt: float) -> Slack | None:
-        """The slack of the last step, taken from `t` (s) for `dt` s; None: taut."""
-        low = self.lowest_tension
-        return Slack(t, dt, low) if low < 0.0 else None
+        """The slack (or wrap) of the last step, taken from `t` (s) for `dt` s; None:
+        the tether taut and clear of the hub."""
+        low, phi = self.lowest_tension, float(self._y[_PH])
+        if low < 0.0:
+            return Slack(t, dt, low)
+        return Slack(t, dt, low, phi) if abs(phi) > WRAP_ANGLE else None
 
     def measure(self) -> Measurement:
         """The sensors' reading now: state, held torque, tension, power, energies."""
         *s, torque, tension, ke, e_in, e_br = _measure(self._packed, self._y)
         state = SlingState(*s)
+        if self.docked:  # the latch's load: the payload's centripetal force
+            tension = self.params.payload_mass * self._radius * state.theta_dot ** 2
         return Measurement(state, torque, tension, torque * state.theta_dot, ke, e_in, e_br)
 
     def ledger_residual(self) -> float:
@@ -183,8 +217,25 @@ class Plant:
             raise CommandError(f"step dt = {dt!r} s: must be a positive finite number")
         if not (math.isfinite(torque) and math.isfinite(winch_rate)):
             limit(self.params, torque, winch_rate, 0.0, 0.0)  # raises, naming the command
+        if self.docked and winch_rate > 0.0:
+            self.docked = False  # paying out lifts the payload off its latch
+        if self.docked:
+            return self._step_docked(dt, torque)
         torque, winch_rate, flags = _step(self._packed, self._y, dt, torque, winch_rate)
         return Applied(torque, winch_rate, _clamped(flags))
+
+    def _step_docked(self, dt: float, torque: float) -> Applied:
+        """The rigid sling under the (limited) torque; the reel held, and no tether to
+        go slack."""
+        y = self._y
+        torque, _, flags = _limit(self._packed, torque, 0.0, y[_WD], y[_L])
+        accel = torque / self._rigid_inertia
+        turned = y[_WD] * dt + 0.5 * accel * dt * dt
+        y[_TH] += turned
+        y[_WD] += accel * dt
+        y[_EIN] += torque * turned  # the work done: the rigid body's kinetic energy gained
+        y[_TORQUE], y[_TARGET], y[_TMIN] = torque, 0.0, math.inf
+        return Applied(torque, 0.0, _clamped(flags))
 
 
 def state_after(p: PlantParams, s: SlingState, dt: float, torque: float, winch_rate: float,

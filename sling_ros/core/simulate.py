@@ -25,7 +25,7 @@ from .dynamics import (PlantParams, SlingState, accelerations, hub_swing_frequen
 from .errors import SlingError
 from .phases import (HubProfile, MissionSetup, Phase, WinchSchedule, build_phases, hold_phase,
                      prepare)
-from .plant import Plant, Slack, limit
+from .plant import WRAP_ANGLE, Slack, limit
 from .planner import Plan
 from .summary import summarize
 from .timebase import run_time_limit, sample_time
@@ -96,7 +96,7 @@ def simulate(ms: Mission | MissionSetup, extend: float = 0.0, progress: Progress
     """
     setup = prepare(ms)
     ms, pl, ic = setup.mission, setup.plan, setup.initial
-    plant = Plant(disturbance.plant(setup.params), ic.state, ic.input_energy)
+    plant = setup.plant(disturbance.plant(setup.params))
     ctrl = MissionController(setup)
     dt, t_limit = ms.control_period, ic.time + run_time_limit(pl.mission_time, ms.control_period)
     in_transit: deque = deque()  # commands on their way to the plant
@@ -137,7 +137,7 @@ def warm_up(setup: MissionSetup, steps: int = 3) -> None:
     (about 10 ms over its first calls) rather than on a realtime loop's first
     commands, where it once tripped a 1 kHz run as a silent controller."""
     ic, dt, p = setup.initial, setup.mission.control_period, setup.params
-    plant = Plant(p, ic.state, ic.input_energy)
+    plant = setup.plant()
     ctrl = MissionController(setup)
     for k in range(steps):
         cmd = ctrl.command(sample_time(ic.time, k, dt), plant.measure().state)
@@ -227,6 +227,9 @@ def simulate_continuous(ms: Mission | MissionSetup, extend: float = 0.0, rtol: f
     if math.isfinite(ms.winch_accel_limit):
         raise SlingError("the continuous reference models an ideal winch: set "
                          "winch_accel_limit to .inf")
+    if setup.docked:
+        raise SlingError("the continuous reference models the tether free from the start: "
+                         "set spin_up to free (or torque_limit to .inf)")
     factories = build_phases(ms, pl, sampled=False)
     t, s = ic.time, ic.state
     y = [*s[:5], ic.input_energy, 0.0]
@@ -252,7 +255,11 @@ def simulate_continuous(ms: Mission | MissionSetup, extend: float = 0.0, rtol: f
         def slackening(tt, yy):  # the tension, falling through 0: the model's end
             return evaluate(tt, yy)[3]
         slackening.terminal, slackening.direction = True, -1.0
-        events.append(slackening)
+
+        def wrapping(tt, yy):  # the angle, reaching 90 deg: the tether on the hub
+            return WRAP_ANGLE - abs(yy[2])
+        wrapping.terminal, wrapping.direction = True, -1.0
+        events += [slackening, wrapping]
 
         def row(tt, yy):
             st, torque, _, ten, _ = evaluate(tt, yy)
@@ -277,8 +284,9 @@ def simulate_continuous(ms: Mission | MissionSetup, extend: float = 0.0, rtol: f
             y = list(sol.y[:, -1])
             t = t_stop
             s = evaluate(t, y)[0]
-            if sol.t_events[-1].size:
-                slack = Slack(float(t), 0.0, chunks[-1][7])
+            if sol.t_events[-2].size or sol.t_events[-1].size:
+                slack = Slack(float(t), 0.0, chunks[-1][7],
+                              y[2] if sol.t_events[-1].size else None)
                 break
             if event is not None and not sol.t_events[0].size:
                 break  # timed out

@@ -149,9 +149,9 @@ def run_one(base: Mapping[str, Any], overrides: Mapping[str, Any], extend: float
     if sm["slack"]:
         kind, reason = SLACK, sm["slack"]["reason"]
     elif not sm["completed"]:
-        kind, reason = INCOMPLETE, (f"the end state not reached by t = {sm['run_end_s']:.6g} s "
-                                    f"(hub rate {sm['final_hub_rate_rad_s']:.6g} rad/s, length "
-                                    f"{sm['final_length_m']:.6g} m)")
+        kind, reason = INCOMPLETE, sm["end_state_missed"] or (
+            f"the schedule not at its end by t = {sm['run_end_s']:.6g} s (hub rate "
+            f"{sm['final_hub_rate_rad_s']:.6g} rad/s, length {sm['final_length_m']:.6g} m)")
     else:
         kind, reason = None, None
     return {"completed": kind is None, "failure": kind, "reason": reason, **row}

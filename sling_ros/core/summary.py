@@ -24,7 +24,8 @@ def summarize(setup: MissionSetup, series: dict[str, np.ndarray],
         input_energy, braking_energy (J), theta_dot (rad/s), length (m).
     transitions : (phase name, start time s), in order.
     slack : where a simulation found the tether slack (and stopped); such a run is
-        not complete.
+        not complete. Nor is one whose schedule ended off its end state (the hub rate or
+        length beyond END_STATE_TOL): its `end_state_missed` says by how much.
 
     Returns
     -------
@@ -46,10 +47,13 @@ def summarize(setup: MissionSetup, series: dict[str, np.ndarray],
                   - (0.0 if i == 0 else np.interp(starts[name], t, series["input_energy"])))
         phases.append({"name": name, "start_s": on_grid(starts[name]),
                        "duration_s": on_grid(end - starts[name]), "input_energy_J": float(energy)})
-    completed = COMPLETE in starts and slack is None
+    ended = COMPLETE in starts and slack is None  # the schedule ran to its end
     mission_time = starts.get(COMPLETE, math.nan) - starts[INITIAL_SPIN]
-    at_end = int(np.searchsorted(t, starts[COMPLETE])) if completed else len(t) - 1
+    at_end = int(np.searchsorted(t, starts[COMPLETE])) if ended else len(t) - 1
     at_end = min(at_end, len(t) - 1)
+    missed = end_state_missed(ms, float(series["theta_dot"][at_end]),
+                              float(series["length"][at_end])) if ended else None
+    completed = ended and missed is None
     peak = int(np.argmax(series["tension"]))
     return {
         "scenario": ms.scenario,
@@ -68,10 +72,28 @@ def summarize(setup: MissionSetup, series: dict[str, np.ndarray],
         "final_hub_rate_rad_s": float(series["theta_dot"][at_end]),
         "final_length_m": float(series["length"][at_end]),
         "run_end_s": float(t[-1]),
+        "end_state_missed": missed,
         "slack": None if slack is None else {"after_s": slack.time, "within_s": slack.span,
                                              "tension_N": slack.tension,
+                                             "angle_rad": slack.angle,
                                              "reason": f"{slack.describe()}: the run stopped"},
     }
+
+
+# A mission is complete only this close (relative) to its final hub rate and length:
+# its schedule ending does not make a hub that lags or runs away arrive.
+END_STATE_TOL = 0.01
+
+
+def end_state_missed(ms, rate: float, length: float) -> str | None:
+    """Why the state at the schedule's end is not the mission's end state, or None."""
+    misses = [f"{name} {value:.6g} {unit} is {100 * (value / goal - 1):+.3g} % off {key} "
+              f"{goal:.6g} {unit}"
+              for name, key, unit, value, goal in (
+                  ("hub rate", "final_rate", "rad/s", rate, ms.final_rate),
+                  ("length", "final_length", "m", length, ms.final_length))
+              if not abs(value / goal - 1.0) <= END_STATE_TOL]
+    return ("the end state missed: " + "; ".join(misses)) if misses else None
 
 
 def jsonable(value):

@@ -15,6 +15,10 @@ SCENARIOS = ("A", "B", "C", "D")
 CONTROL_I_SCENARIOS = ("A", "B")  # deploy at a constant hub rate (C and D accelerate: Control II)
 DEPLOY_MEASURED, DEPLOY_SCHEDULED, DEPLOY_DAMPED = "measured", "scheduled", "damped"
 DEPLOY_LAWS = (DEPLOY_MEASURED, DEPLOY_SCHEDULED, DEPLOY_DAMPED)
+# A torque-limited spin-up of the retracted payload: docked at the hub's rim (the sling
+# a rigid body until the reel pays out), or free on its short tether.
+SPIN_DOCKED, SPIN_FREE = "docked", "free"
+SPIN_UPS = (SPIN_DOCKED, SPIN_FREE)
 
 # How the plant is run: the simulator in lockstep or realtime, or motor drivers: others'
 # (drivers) or sling_drive_node on a rig file's drives, emulated or real (hil), which

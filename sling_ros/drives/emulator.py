@@ -25,7 +25,6 @@ import time
 from ..core.config import Mission
 from ..core.controller import HubRateControl
 from ..core.phases import prepare
-from ..core.plant import Plant
 from ..core.simulate import warm_up
 from .drive import error_frame, ramped_down
 from .rig import CIA402, HUB, TETHER_ANGLE, WINCH, Rig
@@ -42,7 +41,7 @@ class EmulatedPlant:
         self.dt = mission.control_period
         setup = prepare(mission)
         warm_up(setup)  # compiled now, not in the first cycle (it would stall every thread)
-        self.plant = Plant(setup.params, setup.initial.state, setup.initial.input_energy)
+        self.plant = setup.plant()
         self.rates = HubRateControl(setup)
         self.scale = Scaling(rig)
         self.length_at_zero = setup.initial.state.length  # the winch is homed there

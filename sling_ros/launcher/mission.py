@@ -273,13 +273,16 @@ def _follow(ms: Mission, domain: int, procs, opts: RunOptions, progress) -> tupl
         violations = list(result.get("violations", []))
         if watchdog:
             violations.append(f"the simulator's command watchdog fired {watchdog} time(s)")
+        if result.get("end_state_missed"):  # the schedule ended, the sling elsewhere
+            violations.append(result["end_state_missed"])
         result["violations"] = violations
         if pacing:
             result["pacing"] = pacing  # the realtime simulator's timer, late after boundaries
         if watcher.drives:
             result["drives"] = watcher.drives  # the drive node's last report (hil)
         result["outcome"] = outcome(
-            ended=result.get("completed", False), tripped=result.get("outcome") == OUTCOME_TRIPPED,
+            ended=result.get("completed", False) or bool(result.get("end_state_missed")),
+            tripped=result.get("outcome") == OUTCOME_TRIPPED,
             aborted=result.get("outcome") == OUTCOME_ABORTED, lost=bool(lost) or
             result.get("outcome") == OUTCOME_FAILED, violations=violations)
         if result["outcome"] is None:  # the supervisor never summed the mission up

@@ -101,10 +101,12 @@ def test_a_tighter_tension_margin_takes_longer():
     assert times[0] > times[1] > times[2]
 
 
-@pytest.mark.parametrize("phi_error,phi_dot", [(-0.2, 0.0), (0.0, 2e-3), (-0.5, 0.0)])
+@pytest.mark.parametrize("phi_error,phi_dot", [(-0.2, 0.0), (-0.2, 2e-3), (0.0, -2e-3),
+                                               (-0.5, 0.0)])
 def test_a_disturbed_start_still_ends_without_libration(phi_error, phi_dot):
     """The tether released off its nominal angle, or swinging: the open-loop law would
-    carry that libration on; the damped law absorbs it during the deployment."""
+    carry that libration on; the damped law absorbs it during the deployment. (Released
+    at 90 deg swinging outward, it wraps on the hub within seconds: no law's case.)"""
     setup = prepare(mission("paper_fig2", **DAMPED))
     ic = setup.initial
     state = ic.state._replace(phi=ic.state.phi + phi_error, phi_dot=phi_dot)

@@ -46,7 +46,7 @@ def test_unlimited_power_phase_times_match_the_planner(scenario, changes):
 @pytest.mark.parametrize("name,changes", [
     ("paper_fig5", {"deploy_law": "scheduled"}),
     ("paper_fig6", {}),
-    ("paper_fig6", {"deploy_start_rate": 0.02}),
+    ("paper_fig6", {"deploy_start_rate": 0.03}),
 ])
 def test_constrained_power_phase_times_match_the_planner(name, changes):
     ms = mission(name, **changes)
@@ -59,10 +59,21 @@ def test_constrained_power_phase_times_match_the_planner(name, changes):
                                                         abs=ms.control_period)
 
 
+def test_a_start_at_90_deg_on_a_short_tether_wraps_it_on_the_hub():
+    """At 0.02 rad/s Eq. 42 asks for more than 90 deg at the start (it saturates
+    there); the 1 m tether swings on past the hub's tangent, its payload into the
+    500 m hub, within 25 s: the run stops there, not complete."""
+    sm = simulate(mission("paper_fig6", deploy_start_rate=0.02)).summary
+    assert not sm["completed"] and sm["slack"]["angle_rad"] > math.radians(91.0)
+    assert sm["slack"]["after_s"] < 25.0 and "tether wrapping on the hub" in sm["slack"]["reason"]
+
+
 def test_constrained_control_ii_reaches_its_acceleration():
     """Scenario D at 5 kW: after the start-up transient (Eq. 43 saturates at
-    90 deg on a short tether) the hub accelerates at the planned alpha."""
-    ms = mission("paper_fig5", scenario="D", deploy_start_rate=0.025)
+    90 deg on a short tether) the hub accelerates at the planned alpha. (From
+    0.025 rad/s that transient wraps the tether on the hub; from 0.03 the hub
+    falls to 0.024 rad/s first and ends 42 % short of final_rate: not complete.)"""
+    ms = mission("paper_fig5", scenario="D", deploy_start_rate=0.03)
     alpha = plan(ms).deploy_alpha
     run = simulate(ms)
     s = run.series

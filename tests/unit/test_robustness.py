@@ -58,14 +58,16 @@ def test_a_declared_delay_is_predicted_over():
 
 
 def test_an_undeclared_delay_is_what_the_fig2_law_cannot_take():
-    """The same 2 periods, undeclared: the paper's constant-angle law lets the tether
-    wrap around the hub after the deployment; declared, it librates as in Fig. 2."""
+    """The same 2 periods, undeclared: the paper's constant-angle law swings the tether
+    on past the hub's tangent, where it wraps on the hub and the run stops; declared,
+    it librates as in Fig. 2."""
     def widest(run):
         return float(np.abs(run.series["phi"]).max())
     undeclared = simulate(mission("paper_fig2"), extend=4400.0, disturbance=Disturbance(delay=2))
     declared = simulate(mission("paper_fig2", command_delay=2), extend=4400.0,
                         disturbance=Disturbance(delay=2))
-    assert widest(undeclared) > np.pi
+    wrapped = undeclared.summary["slack"]
+    assert not undeclared.summary["completed"] and wrapped["angle_rad"] > np.radians(91.0)
     assert widest(declared) == pytest.approx(widest(closed_loop("paper_fig2", 4400.0)), abs=1e-3)
 
 
