@@ -10,7 +10,8 @@ torque observer on (torque_observer_gain: 0.25). Prints one table.
 Peak tension is over the deployment and the following 4400 s, against the mission's
 nominal m w^2 (L_f + r) and against the drawn payload's own; residual libration is the
 largest tether angle from one libration period after the deployment to the run's end.
-A run that went slack or did not complete counts as failed (its peak as infinite).
+A run that went slack, wrapped its tether on the hub, missed its end state or did not
+complete counts as failed (its peak as infinite), by cause in the last column.
 Load-cell noise is not drawn: no law here reads the tension (only the supervisor does).
 """
 from __future__ import annotations
@@ -20,6 +21,7 @@ import json
 import math
 import sys
 import time
+from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -54,7 +56,14 @@ def one(job: tuple[dict, float, float]) -> dict:
     return {"completed": ok, "peak": peak, "peak_own": peak / (1.0 + mass_error),
             "residual_deg": math.degrees(float(np.abs(s["phi"][later]).max())) if ok else math.inf,
             "deployment_s": end if ok else math.inf,
-            "why": None if ok else (sm["slack"] or {}).get("reason", "did not complete")}
+            "why": None if ok else cause(sm)}
+
+
+def cause(sm: dict) -> str:
+    """Why a run failed, in a word or three."""
+    if sm["slack"]:
+        return "slack" if sm["slack"]["angle_rad"] is None else "wrapped on the hub"
+    return "end state missed" if sm["end_state_missed"] else "not complete in time"
 
 
 def main() -> int:
@@ -81,8 +90,7 @@ def main() -> int:
                              "completed": len(done),
                              **{f"{k}_p{p}": float(v[j]) for k, v in q.items()
                                 for j, p in enumerate((50, 95))},
-                             "failures": sorted({o["why"].split(" (")[0] for o in out
-                                                 if o["why"]})})
+                             "failures": dict(Counter(o["why"] for o in out if o["why"]))})
                 print(f"  {law}, {controller}: {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     if args.json:
         print(json.dumps({"runs": args.runs, "seed": args.seed, "rows": rows}, indent=1))
@@ -90,13 +98,14 @@ def main() -> int:
     print(f"Fig. 2 sling, {args.runs} runs (seed {args.seed}): mass +-{MASS:.0%}, inertia "
           f"+-{INERTIA:.0%} (uniform), commands {DELAY} periods late; {time.perf_counter() - t0:.0f} s")
     head = ("law", "controller", "complete", "peak/nom p50", "p95", "peak/own p95",
-            "residual p95", "deployment p50", "p95")
+            "residual p95", "deployment p50", "p95", "failed")
     print(" | ".join(head))
     for r in rows:
         print(" | ".join([r["law"], r["controller"], f"{r['completed']}/{r['runs']}",
                           f"{r['peak_p50']:.3f}", f"{r['peak_p95']:.3f}", f"{r['peak_own_p95']:.3f}",
                           f"{r['residual_deg_p95']:.3g} deg", f"{r['deployment_s_p50']:.0f} s",
-                          f"{r['deployment_s_p95']:.0f} s"]))
+                          f"{r['deployment_s_p95']:.0f} s",
+                          ", ".join(f"{n} {k}" for k, n in r["failures"].items()) or "—"]))
     damped = [r for r in rows if r["law"] == "damped"]
     own = min(r["peak_own_p95"] for r in damped)
     floor = float(np.percentile([1.0 + m for m, _ in draws], 95))
