@@ -256,7 +256,7 @@ def simulate_continuous(ms: Mission | MissionSetup, extend: float = 0.0, rtol: f
             return evaluate(tt, yy)[3]
         slackening.terminal, slackening.direction = True, -1.0
 
-        def wrapping(tt, yy):  # the angle, reaching 90 deg: the tether on the hub
+        def wrapping(tt, yy):  # the angle, reaching WRAP_ANGLE: the tether on the hub
             return WRAP_ANGLE - abs(yy[2])
         wrapping.terminal, wrapping.direction = True, -1.0
         events += [slackening, wrapping]
