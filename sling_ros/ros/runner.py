@@ -36,8 +36,11 @@ EXIT_BAD_CONFIG = 2
 SPIN_SLICE = 0.05  # s: how soon a spinning node sees a signal
 EXIT_WAIT = 6.0  # s for a node's own finish after a signal (the drive node's hold: 5 s)
 # s more for its last messages to be acknowledged: a reader that missed some (stalled,
-# its queue full) asks again at Fast DDS's next heartbeat, 3 s apart (measured: 1.5-4.5 s)
-ACK_WAIT = 6.0
+# its queue full) asks again at Fast DDS's next heartbeat, 3 s apart (measured: 1.5-4.5 s).
+# A recorder stalled 3 s from mid-deployment had every node's ack 4.1-4.7 s into the
+# stop, and more under a full suite's load (6 s lost the summary once): room for a
+# reader still stalled 5 s into the stop, then a heartbeat.
+ACK_WAIT = 10.0
 DUMP_STACKS = signal.SIGUSR1  # `sling run` sends it to a node that ignored SIGINT, then kills it
 
 
@@ -97,8 +100,13 @@ class HotPathExecutor(SingleThreadedExecutor):
                 wait_set.wait(round(SPIN_SLICE * 1e9))
                 for sub in hot_subscriptions:
                     with_info = sub._callback_type is Subscription.CallbackType.WithMessageInfo
+                    # bounded: messages that keep coming (in lockstep an answer can be
+                    # in before the callback returns) would keep this loop from `stop`
+                    # and the other entities
                     while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
                         sub.callback(*(taken if with_info else taken[:1]))
+                        if time.monotonic() >= end or not go_on():
+                            return
                 for timer in hot_timers:
                     if timer.handle.is_timer_ready():
                         timer.handle.call_timer()
@@ -138,7 +146,14 @@ def run_node(make: Callable[[], Node], args: list[str] | None = None) -> int:
         spin_until(executor, stopping.is_set)
         if hasattr(node, "before_exit"):
             node.before_exit(executor, time.monotonic() + EXIT_WAIT)
-        deliver(node, time.monotonic() + ACK_WAIT)
+        began = time.monotonic()
+        undelivered = deliver(node, began + ACK_WAIT)
+        if undelivered:
+            node.get_logger().warning(f"ended with {', '.join(undelivered)} not acknowledged "
+                                      f"by every reader within {ACK_WAIT:g} s")
+        elif time.monotonic() - began > 1.0:  # a reader stalled or behind
+            node.get_logger().info(f"every reader acknowledged the last messages after "
+                                   f"{time.monotonic() - began:.2g} s")
     except SlingError as exc:  # configuration rejected at start-up
         name = node.get_name() if node else (sys.argv[0].rsplit("/", 1)[-1])
         print(f"{name}: error: {exc}", file=sys.stderr)
@@ -167,12 +182,13 @@ def prioritise(node: Node) -> None:
             node.get_logger().info(f"threads under SCHED_FIFO, priority {priority}")
 
 
-def deliver(node: Node, deadline: float) -> bool:
+def deliver(node: Node, deadline: float) -> list[str]:
     """Wait until every reliable reader has acknowledged what `node` published, or
-    `deadline` (time.monotonic()) passes: whether all did. (A reader that died
-    unseen is waited for until the deadline.)"""
-    delivered = True
+    `deadline` (time.monotonic()) passes: the topics some reader has not acknowledged
+    by then. (A reader that died unseen is waited for until the deadline.)"""
+    undelivered = []
     for publisher in list(node.publishers):
         left = Duration(nanoseconds=max(0, round((deadline - time.monotonic()) * 1e9)))
-        delivered = publisher.wait_for_all_acked(left) and delivered
-    return delivered
+        if not publisher.wait_for_all_acked(left):
+            undelivered.append(publisher.topic_name)
+    return undelivered
