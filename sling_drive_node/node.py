@@ -209,10 +209,11 @@ class DriveNode(LifecycleNode):
         applied, fresh samples still published (what the rig does is recorded)."""
         try:
             sample = self.backend.cycle()
-            trouble = self.monitor.check(sample, self.backend.status(),
-                                         moving=self.first_command.is_set())
-            trouble = trouble or (self.backend.bus_errors.problem()
-                                  if self.backend.bus_errors else "")
+            found = self.monitor.check(sample, self.backend.status(),
+                                       moving=self.first_command.is_set())
+            # a bus off named first: it explains the symptoms that follow (heartbeats, feedback)
+            trouble = (self.backend.bus_errors.problem() if self.backend.bus_errors else "") \
+                or found
         except SlingError as exc:
             sample, trouble = None, str(exc)
         if trouble and not self.problem:
