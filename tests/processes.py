@@ -15,6 +15,8 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
+import pytest
+
 from sling_ros.launcher.processes import (DOMAINS, RunError, executable, graph_params,
                                          node_environment, ros_domain)
 from sling_ros.nodes import SIM
@@ -244,3 +246,14 @@ def assert_held(states: list, rate: float | None = None, rel: float = 1e-3,
     assert held > 0.0
     drift = max(abs(s.state.theta_dot - held) for s in states)
     assert drift <= rel * held, f"hub rate not held: {held} drifted by {drift}"
+
+
+def assert_clean_exits(result: dict) -> None:
+    """Every node of `sling run` ended by itself with 0; if not, the failure shows the
+    nodes' whole logs (a hung node's stack dump among them), untruncated."""
+    codes = result["node_exit_codes"]
+    if any(c != 0 for c in codes.values()):
+        logs = "\n".join(f"--- {n} (exit {codes.get(n)}):\n{log}"
+                          for n, log in result.get("node_logs", {}).items())
+        pytest.fail(f"node exit codes {codes}\n{logs}", pytrace=False)
+

@@ -92,7 +92,8 @@ def test_a_drive_fault_trips_and_the_drives_stop_the_sling(real_bus_rig, tmp_pat
         end(run)
     result = json.loads(out)
     assert run.returncode in (1, 5) and result["outcome"] in ("tripped", "failed"), err
-    assert any(e["event"].startswith(f"trip: {reason}") for e in result["events"]), result["events"]
+    trips = [e["event"] for e in result["events"] if e["event"].startswith("trip")]
+    assert any(t.startswith(f"trip: {reason}") for t in trips), trips
     after = [s for s in emulator.states() if s["wall"] > injected + 0.5]
     assert after and all(s["length_rate"] == 0.0 for s in after)  # the winch held
     assert after[-1]["length"] < 1.0  # stopped mid-deployment, not paid out

@@ -277,6 +277,8 @@ def test_supervisor_flags_phase_disagreement_and_stale_state(ros):
         ex.remove_node(sim)  # the state stops
         sim.destroy_node()
         spin_until(ex, lambda: supervisor_status(op).level == DiagnosticStatus.STALE)
+        first = supervisor_status(op)  # its rate counts the states before the silence
+        spin_until(ex, lambda: supervisor_status(op) is not first)  # a report's period silent
         assert supervisor_status(op).message.startswith("plant silent: no new state for ")
         stream = {kv.key: float(kv.value) for kv in supervisor_status(op).values
                   if kv.key in ("state_rate_hz", "state_age_s")}

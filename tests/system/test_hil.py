@@ -17,7 +17,8 @@ import yaml
 
 from sling_ros.nodes import REALTIME_PRIORITY
 from tests.conftest import CONFIG, closed_loop
-from tests.processes import child, end, explicit_domain, scheduling, sling_command
+from tests.processes import (assert_clean_exits, child, end, explicit_domain, scheduling,
+                             sling_command)
 
 RIGS = {"cia402": CONFIG / "drives" / "cia402_emulated.yaml",
         "odrive": CONFIG / "drives" / "odrive_emulated.yaml",
@@ -99,7 +100,7 @@ def test_the_lab_mission_through_the_stack_ends_honestly_and_leaves_the_rig_stop
     # joint states stopped for 0.34 s before the start (msg_docs/drives.md)
     assert result["outcome"] in (("complete",) if backend in CAN_BACKENDS
                                  else ("complete", "tripped")), why
-    assert result["node_exit_codes"] == {n: 0 for n in result["node_exit_codes"]}
+    assert_clean_exits(result)
     last = emulator_states(Path(result["run_dir"]))[-1]
     if result["outcome"] == "complete":
         # the supervisor's envelope held throughout: the measured state within 10 % of

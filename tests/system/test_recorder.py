@@ -20,7 +20,7 @@ from sensor_msgs.msg import JointState
 from sling_ros.launcher.processes import ros_domain
 from sling_ros.core.dynamics import SlingState
 from sling_ros.core.plant import Measurement
-from sling_ros.nodes import RECORDER
+from sling_ros.nodes import RECORDER, SUPERVISOR
 from sling_ros.recording.bag import recover
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.params import mission_parameters, params_file
@@ -151,4 +151,5 @@ def test_a_run_whose_recorder_stalls_at_its_end_records_every_message(tmp_path):
     step = round(mission("lab_tabletop").control_period * 1e9)
     assert len(states) > result["steps"] and set(np.diff(states)) == {step}
     assert set(states[:-1]) <= commands <= set(states)  # all answered, but maybe the last
-    assert any(topic == "/" + names.SUMMARY for topic, _, _ in messages)
+    assert any(topic == "/" + names.SUMMARY for topic, _, _ in messages), \
+        (Path(result["run_dir"]) / f"{SUPERVISOR.executable}.log").read_text()

@@ -18,7 +18,8 @@ from sling_ros.core.config import load_mission
 from sling_ros.nodes import CONTROLLER, RECORDER, SUPERVISOR
 from tests.conftest import closed_loop, mission
 from tests.ros.test_nodes import read_bag
-from tests.processes import Probe, assert_held, drivers, explicit_domain, sling_run
+from tests.processes import (Probe, assert_clean_exits, assert_held, drivers, explicit_domain,
+                             sling_run)
 from tests.rosbag2_format import check_bag
 
 
@@ -43,7 +44,7 @@ def assert_same_as_offline(result: dict, name: str, **overrides):
 def test_lockstep_fig4_reproduces_the_offline_run_and_the_paper_and_is_recorded(tmp_path):
     code, result = sling_run("paper_fig4", "--runs-dir", str(tmp_path))
     assert code == 0 and result["outcome"] == "complete" and result["mode"] == "lockstep"
-    assert set(result["node_exit_codes"].values()) == {0}, result.get("node_logs")
+    assert_clean_exits(result)
     run_dir = Path(result["run_dir"])
     assert run_dir.parent == tmp_path and run_dir.name.endswith("-A")
     assert json.loads((run_dir / "summary.json").read_text())["steps"] == result["steps"]
@@ -91,6 +92,17 @@ def test_lockstep_power_constrained_fig6():
     assert final["input_energy_J"] == pytest.approx(400e6, rel=0.02)
 
 
+def test_lockstep_lab_rig_spins_up_docked_under_its_actuator_limits():
+    """The rig's limits (torque, reel acceleration) and its docked spin-up through the
+    graph: the simulator's latch releases on the first reel-out, as offline."""
+    code, result = sling_run("lab_rig")
+    assert code == 0 and result["outcome"] == "complete", result.get("violations")
+    assert_clean_exits(result)
+    assert_same_as_offline(result, "lab_rig")
+    assert result["steps"] == closed_loop("lab_rig").steps
+    assert result["final_length_m"] == pytest.approx(mission("lab_rig").final_length, rel=1e-6)
+
+
 def test_realtime_run_completes_a_lab_mission():
     """At 100 Hz on the wall clock. Idle it completes; a loaded machine may make
     commands late, and then the run must say so: degraded, with the violations."""
@@ -99,7 +111,7 @@ def test_realtime_run_completes_a_lab_mission():
     assert result["mode"] == "realtime" and result["completed"]
     assert (code, result["outcome"], bool(result["violations"])) in (
         (0, "complete", False), (4, "degraded", True)), result["violations"]
-    assert set(result["node_exit_codes"].values()) == {0}, result.get("node_logs")
+    assert_clean_exits(result)
     timing = result["timing"]
     assert abs(timing["states"] - result["steps"]) <= 1  # those after the first answered one
     assert timing["command_deadline_ms"] == 10.0
@@ -134,7 +146,7 @@ def test_a_tension_trip_holds_or_aborts_and_every_process_exits_cleanly(action):
     code, result = sling_run("lab_tabletop", "--tension-trip", str(0.6 * peak),
                              "--trip-action", action, timeout=120.0)
     assert code == 1
-    assert set(result["node_exit_codes"].values()) == {0}, result.get("node_logs")
+    assert_clean_exits(result)
     events = [e["event"] for e in result["events"]]
     assert any(e.startswith("trip: tension ") for e in events)
     assert result["violations"][0].startswith("tension ")
@@ -155,7 +167,7 @@ def test_a_slack_tether_in_the_simulator_trips_and_the_sling_is_held():
     assert code == 1 and result["outcome"] == "tripped" and result["held"]
     assert result["violations"][0].startswith(
         ("simulator: slack tether within 0.01 s after t = 0 s", "slack tether: tension -"))
-    assert set(result["node_exit_codes"].values()) == {0}, result.get("node_logs")
+    assert_clean_exits(result)
 
 
 def test_motor_drivers_replace_the_simulator(tmp_path):
