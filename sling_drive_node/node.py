@@ -78,6 +78,7 @@ class DriveNode(LifecycleNode):
         self.thread: threading.Thread | None = None
         self.cycling = threading.Event()
         self.first_command = threading.Event()
+        self.offered = threading.Event()  # a command came before the first (taken or refused)
         self.lock = threading.Lock()  # commands and the hold: executor and cycle thread
         self.hold = SafeHold(self.setup)
         self.holding = True  # no command yet: the drive node holds the sling itself
@@ -183,8 +184,15 @@ class DriveNode(LifecycleNode):
         clock starts (a SYNC at once if that grid's next is already past); the
         grid points a stall has passed are skipped, not sent in a burst."""
         while self.cycling.is_set() and not self.first_command.is_set():
+            self.offered.clear()
             self._cycle_once()
-            self.first_command.wait(min(RESEND_PERIOD, self.rig.timing["heartbeat_timeout"] / 3))
+            if self.offered.wait(min(RESEND_PERIOD, self.rig.timing["heartbeat_timeout"] / 3)) \
+                    and not self.first_command.is_set():
+                # the controller's clock starts at the sample it answered, but this answer
+                # was refused (its publisher not yet named by discovery, an older sample):
+                # a new sample a period on, so the start slips a period, not this wait
+                # (measured before: 168 ms, and the open-loop schedule wrapped the tether)
+                time.sleep(self.dt)
         start, k, last = max(self.mission_start, time.monotonic() - self.dt), 0, None
         while self.cycling.is_set():
             if self.backend.paced_by_drives:  # how far this cycle's period is off
@@ -297,6 +305,12 @@ class DriveNode(LifecycleNode):
 
     # commands
     def on_command(self, msg: JointState) -> None:
+        try:
+            self._take(msg)
+        finally:
+            self.offered.set()  # taken or refused: the wait before the start ends (_cycle)
+
+    def _take(self, msg: JointState) -> None:
         if not self.cycling.is_set() or self.problem:
             return
         if self.commanders.foreign():

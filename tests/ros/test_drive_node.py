@@ -174,3 +174,28 @@ def test_a_command_that_comes_as_a_hold_begins_leaves_no_stale_hold(drive_node, 
              "the racing command handled and a second hold begun")
     assert node.rejected == 0  # the racing command counted: it ended the first hold
     assert [rate for _, rate in begun[:2]] == [None, None], "a hold began with an old rate"
+
+
+def test_a_refused_first_command_slips_the_start_by_a_period_not_the_wait(drive_node):
+    """The controller's clock starts at the sample it answers. Once in CI the drive
+    node refused that first answer (its publisher not yet named by discovery), the
+    next sample came at the pre-start cadence, 168 ms on, and the open-loop schedule,
+    that far ahead of the rig, wrapped the tether. A refused answer now brings a new
+    sample a control period on, and the answer to it starts the mission."""
+    node, emulator, executor = drive_node
+    assert node.trigger_configure() == SUCCESS and node.trigger_activate() == SUCCESS
+    wait_for(lambda: node.published >= 2, 5.0, "states before the first command", executor)
+    pre_start = min(drive_module.RESEND_PERIOD, node.rig.timing["heartbeat_timeout"] / 3)
+    node.commanders.foreign = lambda: ["a node not yet named by discovery"]  # as measured
+    stamp, published = node.current[-1], node.published
+    refused = time.monotonic()
+    node.on_command(convert.command_message(Time(sec=stamp // 10**9, nanosec=stamp % 10**9),
+                                            0.0, 0.1))
+    assert node.foreign == 1 and not node.first_command.is_set()
+    wait_for(lambda: node.published > published, pre_start, "a new sample")
+    assert time.monotonic() - refused < pre_start / 2  # a period on, not the pre-start wait
+    del node.commanders.foreign  # named now
+    stamp = node.current[-1]
+    node.on_command(convert.command_message(Time(sec=stamp // 10**9, nanosec=stamp % 10**9),
+                                            0.0, 0.1))
+    assert node.first_command.is_set() and node.mission_start == stamp * 1e-9
