@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from ..core.config import PARAMS  # noqa: E402
+from ..core.study import key_kind, key_unit  # noqa: E402
 
 from ..core.vocabulary import DEPLOYMENT, FINAL_SPIN, INITIAL_SPIN  # noqa: E402
 
@@ -277,8 +277,9 @@ def _few_ticks(ax, x: bool = True) -> None:
 def plot_study(rows: list[dict], varies, paths, title: str) -> list[Path]:
     """A study at a glance: histograms of the completed runs' peak tension (over the
     nominal) and mission time, and the peak tension against each varied key (failed
-    runs as red crosses where they had a peak)."""
+    runs as red crosses where they had a peak); a key held at one value has no panel."""
     done = [r for r in rows if r["completed"]]
+    varies = [v for v in varies if not (v.sweep and len(v.args) == 1)]
     n = 2 + len(varies)
     cols = min(n, 3)
     fig, axes = plt.subplots(-(-n // cols), cols, figsize=(4.6 * cols, 3.6 * -(-n // cols)),
@@ -302,10 +303,10 @@ def plot_study(rows: list[dict], varies, paths, title: str) -> list[Path]:
             if group:
                 ax.scatter([r[v.key] for r in group], [r["peak_to_nominal"] for r in group],
                            **style)
-        unit = PARAMS[v.key].unit
+        unit = key_unit(v.key)
         ax.set_xlabel(f"{v.key} ({unit})" if unit else v.key)
         ax.set_ylabel("peak tension / nominal")
-        _few_ticks(ax, x=PARAMS[v.key].kind is not str)
+        _few_ticks(ax, x=key_kind(v.key) is not str)
         ax.legend(fontsize="small")
     for ax in axes[n:]:
         ax.set_visible(False)

@@ -16,9 +16,10 @@ from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
 
-from ..core.config import PARAMS, mission_from_dict, parse_override, read_yaml_file
+from ..core.config import mission_from_dict, parse_override, read_yaml_file
 from ..core.errors import ConfigError, SlingError
-from ..core.study import METRICS, columns, draw, execute, parse_vary, summarize_study
+from ..core.study import (METRICS, PLANT_FIELDS, columns, draw, execute, key_kind,
+                          parse_vary, summarize_study)
 from ..core.summary import jsonable
 from .text import fmt_si, fmt_time
 
@@ -150,7 +151,7 @@ def write_outputs(out: Path, table: list[dict], names: list[str], summary: dict,
         writer.writerows({k: "" if v is None else v for k, v in r.items()} for r in clean)
     kinds = {float: pa.float64(), int: pa.int64(), str: pa.string()}
     schema = pa.schema([("run", pa.int64()),
-                        *((v.key, kinds[PARAMS[v.key].kind]) for v in varies),
+                        *((v.key, kinds[key_kind(v.key)]) for v in varies),
                         ("completed", pa.bool_()), ("failure", pa.string()),
                         ("reason", pa.string()), *((m, pa.float64()) for m in METRICS)])
     pq.write_table(pa.Table.from_pylist(clean, schema=schema), files[1])
@@ -197,9 +198,10 @@ def add_study_command(command) -> None:
                        "configuration error")
     _mission_args(p)
     p.add_argument("--vary", action="append", default=[], metavar="KEY=DIST",
-                   help="a mission key and its distribution: uniform:LOW,HIGH, "
-                        "normal:MEAN,SD, or list:A,B,C (a sweep; lists combine as a grid) "
-                        "(repeatable)")
+                   help="a mission key, or a plant key the controller does not know "
+                        f"({', '.join(PLANT_FIELDS)}), and its distribution: "
+                        "uniform:LOW,HIGH, normal:MEAN,SD, or list:A,B,C (a sweep; lists "
+                        "combine as a grid) (repeatable)")
     p.add_argument("--runs", type=int, default=None, metavar="N",
                    help="runs (per grid point when a key is a list; default 1 when every key "
                         "is a list)")

@@ -47,9 +47,9 @@ class Disturbance:
     control periods after the state they answer (the first command is held until then,
     as a rig holds its initial state)."""
 
-    mass_error: float = 0.0
-    inertia_error: float = 0.0
-    delay: int = 0
+    mass_error: float = field(default=0.0, metadata={"unit": ""})
+    inertia_error: float = field(default=0.0, metadata={"unit": ""})
+    delay: int = field(default=0, metadata={"unit": "periods"})
 
     def __post_init__(self):
         for name in ("mass_error", "inertia_error"):

@@ -1,6 +1,8 @@
-"""Studies: a Monte Carlo or a sweep of offline runs over any mission keys.
+"""Studies: a Monte Carlo or a sweep of offline runs over any mission keys, and over
+the plant the controller does not know (`plant.` + a `Disturbance` field: a payload
+mass or hub inertia off the mission's, commands late).
 
-Every run's mission keys are drawn here, in the calling process, from one seeded
+Every run's keys are drawn here, in the calling process, from one seeded
 generator and in run order, so a study's table depends on its seed and never on
 how many workers ran it or in what order they finished. Each run is validated
 like a mission file and simulated with the closed-loop core (`simulate`); a run
@@ -10,8 +12,10 @@ pool, a Dask cluster's executor).
 """
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
+import typing
 from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass
 from typing import Any, Callable, Iterator, Mapping
@@ -21,7 +25,7 @@ import yaml
 
 from .config import PARAMS, mission_from_dict, read_yaml
 from .errors import ConfigError, InfeasibleError, SlingError
-from .simulate import simulate
+from .simulate import Disturbance, simulate
 
 DISTRIBUTIONS = {"uniform": "uniform:LOW,HIGH", "normal": "normal:MEAN,SD",
                  "list": "list:A,B,C (a sweep: every value, with every other list's)"}
@@ -32,9 +36,11 @@ METRICS = ("mission_time_s", "peak_tension_N", "nominal_tension_N", "peak_to_nom
            "final_hub_rate_rad_s", "final_length_m")
 OUTCOME = ("completed", "failure", "reason")
 PERCENTILES = (5, 50, 95)
+PLANT = "plant."  # a varied key's prefix for the plant the controller does not know
+PLANT_FIELDS = {f"{PLANT}{f.name}": f for f in dataclasses.fields(Disturbance)}
 # what a failed run is, by the first matching cause
-INVALID, INFEASIBLE, SLACK, INCOMPLETE, ERROR = ("invalid", "infeasible", "slack",
-                                                 "not complete", "error")
+INVALID, INFEASIBLE, SLACK, WRAPPED, INCOMPLETE, ERROR = (
+    "invalid", "infeasible", "slack", "wrapped", "not complete", "error")
 
 
 @dataclass(frozen=True)
@@ -64,9 +70,9 @@ def parse_vary(text: str) -> Vary:
     if not sep or not key or not colon or kind not in DISTRIBUTIONS:
         raise ConfigError(f"{where}: expected KEY=DIST, DIST one of "
                           f"{'; '.join(DISTRIBUTIONS.values())}")
-    if key not in PARAMS:
-        raise ConfigError(f"{where}: unknown key {key!r}; known keys: {', '.join(PARAMS)}")
-    param = PARAMS[key]
+    if key not in PARAMS and key not in PLANT_FIELDS:
+        raise ConfigError(f"{where}: unknown key {key!r}; known keys: "
+                          f"{', '.join([*PARAMS, *PLANT_FIELDS])}")
     try:
         values = [read_yaml(v) for v in raw.split(",")] if raw.strip() else []
     except yaml.YAMLError:
@@ -75,11 +81,11 @@ def parse_vary(text: str) -> Vary:
         if not values:
             raise ConfigError(f"{where}: a list needs at least one value")
         try:
-            return Vary(key, kind, tuple(param.check(v) for v in values))
+            return Vary(key, kind, tuple(check_value(key, v) for v in values))
         except ConfigError as exc:
             raise ConfigError(f"{where}: {exc}") from None
-    if param.kind is not float:
-        what = "whole-number" if param.kind is int else "text"
+    if key_kind(key) is not float:
+        what = "whole-number" if key_kind(key) is int else "text"
         raise ConfigError(f"{where}: {key} is a {what} key; draw it with list:A,B,C")
     if len(values) != 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                    and math.isfinite(v) for v in values):
@@ -90,6 +96,33 @@ def parse_vary(text: str) -> Vary:
     if kind == "normal" and not b > 0:
         raise ConfigError(f"{where}: SD {b:g} must be > 0")
     return Vary(key, kind, (a, b))
+
+
+def key_kind(key: str) -> type:
+    """A varied key's type: float, int or str."""
+    if key in PLANT_FIELDS:
+        return typing.get_type_hints(Disturbance)[PLANT_FIELDS[key].name]
+    return PARAMS[key].kind
+
+
+def key_unit(key: str) -> str:
+    return PLANT_FIELDS[key].metadata["unit"] if key in PLANT_FIELDS else PARAMS[key].unit
+
+
+def check_value(key: str, value: Any) -> Any:
+    """`value` as `key` takes it; ConfigError naming the key if it does not."""
+    if key not in PLANT_FIELDS:
+        return PARAMS[key].check(value)
+    return getattr(disturbance({key: value}), key[len(PLANT):])
+
+
+def disturbance(overrides: Mapping[str, Any]) -> Disturbance:
+    """The plant of a run's `plant.` keys; ConfigError naming the key if one is wrong."""
+    fields = {k[len(PLANT):]: v for k, v in overrides.items() if k in PLANT_FIELDS}
+    try:
+        return Disturbance(**fields)
+    except SlingError as exc:
+        raise ConfigError(f"{PLANT}{exc}") from None
 
 
 def draw(varies: list[Vary], runs: int, seed: int) -> list[dict[str, Any]]:
@@ -124,10 +157,15 @@ def failed(kind: str, reason: str) -> dict:
 def check_run(base: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict | None:
     """None if the run's mission is valid, else its failed row (why, naming the key)."""
     try:
-        mission_from_dict({**base, **overrides})
+        mission_from_dict({**base, **_mission_keys(overrides)})
+        disturbance(overrides)
     except ConfigError as exc:
         return failed(INVALID, str(exc))
     return None
+
+
+def _mission_keys(overrides: Mapping[str, Any]) -> dict:
+    return {k: v for k, v in overrides.items() if k not in PLANT_FIELDS}
 
 
 def run_one(base: Mapping[str, Any], overrides: Mapping[str, Any], extend: float = 0.0) -> dict:
@@ -137,7 +175,8 @@ def run_one(base: Mapping[str, Any], overrides: Mapping[str, Any], extend: float
     if invalid:
         return invalid
     try:
-        sm = simulate(mission_from_dict({**base, **overrides}), extend=extend).summary
+        sm = simulate(mission_from_dict({**base, **_mission_keys(overrides)}), extend=extend,
+                      disturbance=disturbance(overrides)).summary
     except InfeasibleError as exc:
         return failed(INFEASIBLE, str(exc))
     except SlingError as exc:
@@ -146,8 +185,9 @@ def run_one(base: Mapping[str, Any], overrides: Mapping[str, Any], extend: float
         return failed(ERROR, f"{type(exc).__name__}: {exc}")
     row = {k: sm[k] for k in METRICS if k in sm}
     row["peak_to_nominal"] = sm["peak_tension_N"] / sm["nominal_tension_N"]
-    if sm["slack"]:
-        kind, reason = SLACK, sm["slack"]["reason"]
+    if sm["slack"]:  # the taut-tether model's end: slack, or the tether on the hub
+        kind = SLACK if sm["slack"]["angle_rad"] is None else WRAPPED
+        reason = sm["slack"]["reason"]
     elif not sm["completed"]:
         kind, reason = INCOMPLETE, sm["end_state_missed"] or (
             f"the schedule not at its end by t = {sm['run_end_s']:.6g} s (hub rate "

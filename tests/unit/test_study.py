@@ -8,10 +8,10 @@ import pytest
 
 from sling_ros.core.config import read_yaml_file
 from sling_ros.core.errors import ConfigError
-from sling_ros.core.simulate import simulate
+from sling_ros.core.simulate import Disturbance, simulate
 from sling_ros.core.summary import jsonable  # (NaN as None: comparable)
-from sling_ros.core.study import (INVALID, METRICS, SLACK, draw, execute, parse_vary, run_one,
-                                  summarize_study)
+from sling_ros.core.study import (INVALID, METRICS, SLACK, WRAPPED, draw, execute, parse_vary,
+                                  run_one, summarize_study)
 from tests.conftest import CONFIG, mission
 
 FIG2 = read_yaml_file(CONFIG / "paper_fig2.yaml", "mission file")
@@ -23,6 +23,8 @@ def test_vary_grammar():
     assert parse_vary("beta=normal:0.5,0.1").kind == "normal"
     assert parse_vary("deploy_law=list:measured,damped").args == ("measured", "damped")
     assert parse_vary("command_delay=list:0,2").args == (0, 2)  # a whole-number key: listed
+    assert parse_vary("plant.mass_error=uniform:-0.2,0.2").args == (-0.2, 0.2)
+    assert parse_vary("plant.delay=list:0,2").args == (0, 2)
 
 
 @pytest.mark.parametrize("text, names", [
@@ -38,6 +40,10 @@ def test_vary_grammar():
     ("scenario=normal:1,2", "a text key"),
     ("payload_mass=list:", "at least one value"),
     ("payload_mass=list:-5", "outside the allowed range"),
+    ("plant.mass=uniform:0,1", "unknown key 'plant.mass'; known keys: scenario"),
+    ("plant.delay=uniform:0,3", "plant.delay is a whole-number key; draw it with list:"),
+    ("plant.delay=list:1.5", "plant.delay = 1.5: a whole number of periods"),
+    ("plant.inertia_error=list:-1", "plant.inertia_error = -1: a fraction in (-1, .inf)"),
 ])
 def test_a_bad_vary_names_what_is_wrong(text, names):
     with pytest.raises(ConfigError, match="--vary") as err:
@@ -71,6 +77,22 @@ def test_a_run_row_is_the_simulators_summary():
         expected = (sm["peak_tension_N"] / sm["nominal_tension_N"] if key == "peak_to_nominal"
                     else sm[key])
         assert row[key] == expected, key
+
+
+def test_a_plant_key_runs_the_controller_against_a_plant_it_does_not_know():
+    """`plant.` keys are the simulator's Disturbance, not the mission: the controller
+    plans for the mission's sling while the plant is heavier and its commands late."""
+    keys = {"plant.mass_error": 0.15, "plant.inertia_error": -0.3, "plant.delay": 2}
+    row = run_one(FIG2, keys, extend=100.0)
+    sm = simulate(mission("paper_fig2"), extend=100.0, disturbance=Disturbance(
+        mass_error=0.15, inertia_error=-0.3, delay=2)).summary
+    assert not row["completed"] and row["failure"] == WRAPPED  # the 90° law, perturbed
+    assert row["reason"] == sm["slack"]["reason"] and "wrapping on the hub" in row["reason"]
+    assert (row["peak_tension_N"], row["final_hub_rate_rad_s"]) == (
+        sm["peak_tension_N"], sm["final_hub_rate_rad_s"])
+    assert row["peak_tension_N"] != run_one(FIG2, {}, extend=100.0)["peak_tension_N"]
+    invalid = run_one(FIG2, {"plant.mass_error": -1.5})
+    assert invalid["failure"] == INVALID and invalid["reason"].startswith("plant.mass_error = -1.5")
 
 
 def test_failures_keep_their_reasons():
