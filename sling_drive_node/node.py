@@ -177,7 +177,7 @@ class DriveNode(LifecycleNode):
     def _cycle(self) -> None:
         """Until the first command, a sample every RESEND_PERIOD, or three a heartbeat
         timeout (an ODrive's watchdog is fed by each cycle's setpoints), the rig at
-        rest with zero targets; from then on one every control period: on the node's
+        rest with zero targets, and a period after a refused answer; from then on one every control period: on the node's
         clock (CiA-402: its SYNC), or on the drives' when they pace the cycle (each
         cycle takes their next feedback as it comes). The node's clock continues the
         period grid of the sample the first command answers, where the mission's
@@ -188,10 +188,9 @@ class DriveNode(LifecycleNode):
             self._cycle_once()
             if self.offered.wait(min(RESEND_PERIOD, self.rig.timing["heartbeat_timeout"] / 3)) \
                     and not self.first_command.is_set():
-                # the controller's clock starts at the sample it answered, but this answer
-                # was refused (its publisher not yet named by discovery, an older sample):
-                # a new sample a period on, so the start slips a period, not this wait
-                # (measured before: 168 ms, and the open-loop schedule wrapped the tether)
+                # refused (its publisher not yet named by discovery, an older sample),
+                # though the controller's clock started at the sample it answered: the
+                # start slips a period, not this wait (168 ms once: the tether wrapped)
                 time.sleep(self.dt)
         start, k, last = max(self.mission_start, time.monotonic() - self.dt), 0, None
         while self.cycling.is_set():

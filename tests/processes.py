@@ -256,4 +256,3 @@ def assert_clean_exits(result: dict) -> None:
         logs = "\n".join(f"--- {n} (exit {codes.get(n)}):\n{log}"
                           for n, log in result.get("node_logs", {}).items())
         pytest.fail(f"node exit codes {codes}\n{logs}", pytrace=False)
-
