@@ -2,10 +2,11 @@
 # (payload speed 6.6 m/s). Scenario B: deploy at 3 rad/s with the angle ramped
 # down from half the length (beta), then spin up at the Eq. 18 bound.
 #
-# The motor and reel are ideal here on purpose: from rest, a torque-limited
-# spin-up swings a 5 mm tether over the top of the hub, and a reel accelerating
-# faster than the line's tension allows (here ~0.04 m/s^2 at the start) would
-# slacken it; the rigid-tether model carries neither case faithfully.
+# The motor and reel are ideal here, as the paper's: the stack's process tests
+# build on this mission. lab_rig.yaml is the same sling on a rig's actuators (a
+# docked, torque-limited spin-up, a 0.5 m/s^2 reel) and deploys at 1 rad: at 90 deg
+# the 5 mm line starts tangent to the rim, where a start that lags the schedule
+# (a refused first command, once) swings it past 91 deg onto the hub.
 scenario: B
 payload_mass: 0.05          # kg
 hub_radius: 0.1             # m
