@@ -32,6 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 from sling_ros.core.config import load_mission  # noqa: E402
 from sling_ros.core.simulate import Disturbance, simulate  # noqa: E402
+from sling_ros.core.study import failure  # noqa: E402
 
 MISSION = ROOT / "config" / "paper_fig2.yaml"
 EXTEND = 4400.0  # s
@@ -56,14 +57,7 @@ def one(job: tuple[dict, float, float]) -> dict:
     return {"completed": ok, "peak": peak, "peak_own": peak / (1.0 + mass_error),
             "residual_deg": math.degrees(float(np.abs(s["phi"][later]).max())) if ok else math.inf,
             "deployment_s": end if ok else math.inf,
-            "why": None if ok else cause(sm)}
-
-
-def cause(sm: dict) -> str:
-    """Why a run failed, in a word or three."""
-    if sm["slack"]:
-        return "slack" if sm["slack"]["angle_rad"] is None else "wrapped on the hub"
-    return "end state missed" if sm["end_state_missed"] else "not complete in time"
+            "why": None if ok else failure(sm)[0] or "no libration period after it"}
 
 
 def main() -> int:

@@ -6,7 +6,7 @@ Every run's keys are drawn here, in the calling process, from one seeded
 generator and in run order, so a study's table depends on its seed and never on
 how many workers ran it or in what order they finished. Each run is validated
 like a mission file and simulated with the closed-loop core (`simulate`); a run
-that is invalid, infeasible, slack or not complete is a failure with its reason,
+that is invalid, infeasible, slack, wrapped or not complete is a failure with its reason,
 not the study's end. The runs go to any `concurrent.futures.Executor` (a process
 pool, a Dask cluster's executor).
 """
@@ -39,8 +39,8 @@ PERCENTILES = (5, 50, 95)
 PLANT = "plant."  # a varied key's prefix for the plant the controller does not know
 PLANT_FIELDS = {f"{PLANT}{f.name}": f for f in dataclasses.fields(Disturbance)}
 # what a failed run is, by the first matching cause
-INVALID, INFEASIBLE, SLACK, WRAPPED, INCOMPLETE, ERROR = (
-    "invalid", "infeasible", "slack", "wrapped", "not complete", "error")
+INVALID, INFEASIBLE, SLACK, WRAPPED, END_STATE, INCOMPLETE, ERROR = (
+    "invalid", "infeasible", "slack", "wrapped", "end state missed", "not complete", "error")
 
 
 @dataclass(frozen=True)
@@ -185,16 +185,22 @@ def run_one(base: Mapping[str, Any], overrides: Mapping[str, Any], extend: float
         return failed(ERROR, f"{type(exc).__name__}: {exc}")
     row = {k: sm[k] for k in METRICS if k in sm}
     row["peak_to_nominal"] = sm["peak_tension_N"] / sm["nominal_tension_N"]
+    kind, reason = failure(sm)
+    return {"completed": kind is None, "failure": kind, "reason": reason, **row}
+
+
+def failure(sm: Mapping[str, Any]) -> tuple[str | None, str | None]:
+    """Why a simulated run (its summary) did not complete, as (cause, reason); (None,
+    None) if it did."""
     if sm["slack"]:  # the taut-tether model's end: slack, or the tether on the hub
-        kind = SLACK if sm["slack"]["angle_rad"] is None else WRAPPED
-        reason = sm["slack"]["reason"]
-    elif not sm["completed"]:
-        kind, reason = INCOMPLETE, sm["end_state_missed"] or (
+        return SLACK if sm["slack"]["angle_rad"] is None else WRAPPED, sm["slack"]["reason"]
+    if sm["end_state_missed"]:
+        return END_STATE, sm["end_state_missed"]
+    if not sm["completed"]:
+        return INCOMPLETE, (
             f"the schedule not at its end by t = {sm['run_end_s']:.6g} s (hub rate "
             f"{sm['final_hub_rate_rad_s']:.6g} rad/s, length {sm['final_length_m']:.6g} m)")
-    else:
-        kind, reason = None, None
-    return {"completed": kind is None, "failure": kind, "reason": reason, **row}
+    return None, None
 
 
 def execute(base: Mapping[str, Any], runs: list[dict], executor: Executor, extend: float = 0.0,

@@ -10,8 +10,8 @@ from sling_ros.core.config import read_yaml_file
 from sling_ros.core.errors import ConfigError
 from sling_ros.core.simulate import Disturbance, simulate
 from sling_ros.core.summary import jsonable  # (NaN as None: comparable)
-from sling_ros.core.study import (INVALID, METRICS, SLACK, WRAPPED, draw, execute, parse_vary,
-                                  run_one, summarize_study)
+from sling_ros.core.study import (END_STATE, INVALID, METRICS, SLACK, WRAPPED, draw, execute,
+                                  parse_vary, run_one, summarize_study)
 from tests.conftest import CONFIG, mission
 
 FIG2 = read_yaml_file(CONFIG / "paper_fig2.yaml", "mission file")
@@ -93,6 +93,15 @@ def test_a_plant_key_runs_the_controller_against_a_plant_it_does_not_know():
     assert row["peak_tension_N"] != run_one(FIG2, {}, extend=100.0)["peak_tension_N"]
     invalid = run_one(FIG2, {"plant.mass_error": -1.5})
     assert invalid["failure"] == INVALID and invalid["reason"].startswith("plant.mass_error = -1.5")
+
+
+def test_a_run_off_its_end_state_is_its_own_failure():
+    """Scenario D at 5 kW from 0.03 rad/s ends 42 % short of final_rate
+    (tests/unit/test_docked.py): the row says so, apart from a run out of time."""
+    row = run_one(read_yaml_file(CONFIG / "paper_fig5.yaml", "mission file"),
+                  {"scenario": "D", "deploy_start_rate": 0.03})
+    assert row["failure"] == END_STATE and not row["completed"]
+    assert row["reason"].startswith("the end state missed: hub rate 0.0287")
 
 
 def test_failures_keep_their_reasons():
