@@ -1,12 +1,14 @@
-# A tabletop sling: a 50 g payload on a 1 m line from a 10 cm hub, spun to 6 rad/s
-# (payload speed 6.6 m/s). Scenario B: deploy at 3 rad/s with the angle ramped
-# down from half the length (beta), then spin up at the Eq. 18 bound.
+# The tabletop sling of lab_tabletop.yaml on a rig's actuators: a 50 g payload on a
+# 1 m line from a 10 cm hub, spun to 6 rad/s (payload speed 6.6 m/s). Scenario B:
+# deploy at 3 rad/s at a constant 1 rad, then spin up at the Eq. 18 bound.
 #
-# The motor and reel are ideal here, as the paper's: the stack's process tests
-# build on this mission. lab_rig.yaml is the same sling on a rig's actuators (a
-# docked, torque-limited spin-up, a 0.5 m/s^2 reel) and deploys at 1 rad: at 90 deg
-# the 5 mm line starts tangent to the rim, where a start that lags the schedule
-# (a refused first command, once) swings it past 91 deg onto the hub.
+# The actuators are a small rig's: the hub on a gimbal-class BLDC motor whose FOC
+# driver holds 0.05 N m continuous, and the line on a 1 cm spool whose servo reaches
+# 0.5 m/s at 50 rad/s^2 (0.5 m/s^2 of line). The payload is docked at the hub's rim
+# for the torque-limited spin-up (a rigid body, 0.37 s to 3 rad/s) and leaves the
+# dock at the first reel-out, radially (phi = 0), where the line pulls it at
+# w^2 (r + L) = 0.95 m/s^2: a reel faster than that would slacken it, and a
+# deployment at 90 deg from there swings the line onto the hub (both stop a run).
 scenario: B
 payload_mass: 0.05          # kg
 hub_radius: 0.1             # m
@@ -16,7 +18,9 @@ final_rate: 6.0             # rad/s
 deploy_start_rate: 3.0      # rad/s
 control_period: 0.01        # s (100 Hz)
 power_limit: .inf           # W
+torque_limit: 0.05          # N m
+spin_up: docked
 winch_rate_limit: 0.5       # m/s
-deploy_angle: 1.5707963267948966   # rad
-beta: 0.5
+winch_accel_limit: 0.5      # m/s^2
+deploy_angle: 1.0           # rad
 initial_length: 0.005       # m

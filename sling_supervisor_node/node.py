@@ -313,6 +313,8 @@ class SupervisorNode(Node):
                           pin=len(self.tracker.transitions) != entered)
         tracking = None if self.ever_held else (ph.name, tau)  # the prediction never held
         reason = self.protection.update(t, state, tension, tracking)
+        if reason is None and self.protection.tripped_at is None:
+            reason = self.tracker.overrun(t, state)
         self.publish_telemetry(sample, ph, tau, tracking)
         if reason is not None:
             self.trip(reason)

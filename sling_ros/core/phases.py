@@ -23,6 +23,7 @@ from .errors import ConfigError
 from .planner import Plan, control_i_deployment_time, plan
 from .plant import Plant
 from .schema import fmt
+from .timebase import run_time_limit
 from .vocabulary import (ABORTED, COMPLETE, DEPLOY_SCHEDULED, DEPLOYMENT, FINAL_SPIN,
                          INITIAL_SPIN, SPIN_DOCKED)
 
@@ -360,6 +361,7 @@ class PhaseSequence:
         self._phase: Phase | None = None
         self._start = 0.0
         self._held_since: float | None = None
+        self._held_for = 0.0  # s the schedule's clock has stood still
         self.transitions: list[tuple[str, float]] = []  # (phase name, start time)
 
     @property
@@ -388,6 +390,7 @@ class PhaseSequence:
         """Restart the schedule's clock where the hold stopped it."""
         if self._held_since is not None:
             self._start += t - self._held_since
+            self._held_for += t - self._held_since
             self._held_since = None
 
     def abort(self, t: float) -> None:
@@ -396,6 +399,24 @@ class PhaseSequence:
             self._held_since = None
             self._phase = aborted_phase()
             self.transitions.append((ABORTED, t))
+
+    def overrun(self, t: float, s: SlingState) -> str | None:
+        """Why the mission has run too long at `t` (None: it has not): its schedule's
+        clock, holds not counted, past the run_time_limit of its plan, where the offline
+        run stops too. A phase whose end the measured state never meets (a hub held just
+        short of its final rate by a model error) would otherwise turn the motors on
+        until someone stops them."""
+        if not self.transitions or self.complete or self.aborted or self.held:
+            return None
+        ms, planned = self.setup.mission, self.setup.plan.mission_time
+        elapsed = t - self.transitions[0][1] - self._held_for
+        limit = run_time_limit(planned, ms.control_period)
+        if elapsed <= limit:
+            return None
+        return (f"mission overrun: {elapsed:.6g} s on its schedule, beyond {limit:.6g} s "
+                f"(3 x the planned {planned:.6g} s + 100 periods), in {self.phase} with the "
+                f"hub at {s.theta_dot:.6g} of {ms.final_rate:.6g} rad/s and the tether at "
+                f"{s.length:.6g} of {ms.final_length:.6g} m")
 
     def _advance(self, t: float, s: SlingState) -> None:
         self._index += 1

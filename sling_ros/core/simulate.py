@@ -43,13 +43,16 @@ Progress = Callable[[float, str], None]  # (sim time s, phase name)
 @dataclass(frozen=True)
 class Disturbance:
     """What the controller does not know of the sling it runs: the plant's payload mass
-    and hub inertia off the mission's by these fractions, and commands that act `delay`
+    and hub inertia off the mission's by these fractions, commands that act `delay`
     control periods after the state they answer (the first command is held until then,
-    as a rig holds its initial state)."""
+    as a rig holds its initial state), and a tether angle measured `angle_bias` off
+    (an angle encoder zeroed within a count: up to one count, 1.5 mrad at 4096 per
+    turn, and the model then misjudges the tether's torque on the hub)."""
 
     mass_error: float = field(default=0.0, metadata={"unit": ""})
     inertia_error: float = field(default=0.0, metadata={"unit": ""})
     delay: int = field(default=0, metadata={"unit": "periods"})
+    angle_bias: float = field(default=0.0, metadata={"unit": "rad"})
 
     def __post_init__(self):
         for name in ("mass_error", "inertia_error"):
@@ -57,6 +60,8 @@ class Disturbance:
                 raise SlingError(f"{name} = {getattr(self, name)!r}: a fraction in (-1, .inf)")
         if not (isinstance(self.delay, int) and self.delay >= 0):
             raise SlingError(f"delay = {self.delay!r}: a whole number of periods >= 0")
+        if not math.isfinite(self.angle_bias):
+            raise SlingError(f"angle_bias = {self.angle_bias!r}: a finite angle (rad)")
 
     def plant(self, p: PlantParams) -> PlantParams:
         """The disturbed plant of the sling `p`."""
@@ -98,7 +103,7 @@ def simulate(ms: Mission | MissionSetup, extend: float = 0.0, progress: Progress
     ms, pl, ic = setup.mission, setup.plan, setup.initial
     plant = setup.plant(disturbance.plant(setup.params))
     ctrl = MissionController(setup)
-    dt, t_limit = ms.control_period, ic.time + run_time_limit(pl.mission_time, ms.control_period)
+    dt = ms.control_period
     in_transit: deque = deque()  # commands on their way to the plant
     rows: list[tuple] = []
     stop_at = math.inf
@@ -107,7 +112,7 @@ def simulate(ms: Mission | MissionSetup, extend: float = 0.0, progress: Progress
     while True:
         t = sample_time(ic.time, k, dt)
         meas = plant.measure()
-        cmd = ctrl.command(t, meas.state)
+        cmd = ctrl.command(t, meas.state._replace(phi=meas.state.phi + disturbance.angle_bias))
         rows.append((t, *meas.state, meas.tension, meas.torque, meas.power, meas.kinetic_energy,
                      meas.input_energy, meas.braking_energy, cmd.phi_nominal,
                      PHASES.index(cmd.phase)))
@@ -116,7 +121,7 @@ def simulate(ms: Mission | MissionSetup, extend: float = 0.0, progress: Progress
             break
         if ctrl.complete and stop_at == math.inf:  # (completed as the last command acts)
             stop_at = dict(ctrl.transitions)[COMPLETE] + extend
-        if t >= stop_at - 1e-9 * dt or (stop_at == math.inf and t > t_limit):
+        if t >= stop_at - 1e-9 * dt or (stop_at == math.inf and ctrl.overrun(t, meas.state)):
             break
         if progress and k % progress_every == 0:
             progress(t, cmd.phase)

@@ -7,7 +7,7 @@ from sling_ros.core.dynamics import SlingState
 from sling_ros.core.phases import PhaseSequence, prepare
 from sling_ros.core.plant import Plant
 from sling_ros.core.supervision import MeasuredRun, MissionStart, Sample
-from sling_ros.core.timebase import nanoseconds, sample_time
+from sling_ros.core.timebase import nanoseconds, run_time_limit, sample_time
 from sling_ros.core.vocabulary import ABORTED, COMPLETE
 from tests.conftest import closed_loop, mission
 
@@ -28,7 +28,7 @@ def replay(name, keep_all=True, **changes):
     return run, tracker, measured
 
 
-@pytest.mark.parametrize("name", ["paper_fig4", "paper_fig5", "paper_fig6", "lab_tabletop"])
+@pytest.mark.parametrize("name", ["paper_fig4", "paper_fig5", "paper_fig6", "lab_ideal"])
 def test_the_supervisors_constant_memory_ledger_summarises_exactly_as_every_sample(name):
     run, tracker, everything = replay(name)
     _, _, constant = replay(name, keep_all=False)
@@ -38,7 +38,7 @@ def test_the_supervisors_constant_memory_ledger_summarises_exactly_as_every_samp
     assert kept <= len(tracker.transitions) + 2  # the first, the pinned, the peak, the last
 
 
-@pytest.mark.parametrize("name", ["paper_fig4", "paper_fig6", "lab_tabletop"])
+@pytest.mark.parametrize("name", ["paper_fig4", "paper_fig6", "lab_ideal"])
 def test_tracker_and_measured_summary_equal_the_run(name):
     run, tracker, measured = replay(name)
     got = measured.summary(tracker.transitions)
@@ -93,7 +93,27 @@ def test_hold_resume_continues_the_schedule_and_abort_stops():
         assert plant.state.theta_dot == pytest.approx(rate, rel=HELD_RATE_TOL)
 
 
-@pytest.mark.parametrize("name,k_hold", [("lab_tabletop", 400), ("paper_fig6", 3000)])
+def test_a_mission_overruns_past_its_time_limit_on_the_schedules_clock():
+    """3 x the plan + 100 periods from the first state, the time of a hold not counted
+    (the offline run stops there; the supervisor trips there)."""
+    setup = prepare(mission("lab_ideal"))
+    t0, s0, dt = setup.initial.time, setup.initial.state, setup.mission.control_period
+    limit = run_time_limit(setup.plan.mission_time, dt)
+    seq = PhaseSequence(setup)
+    assert seq.overrun(t0 + 2 * limit, s0) is None  # not started
+    seq.update(t0, s0)
+    assert seq.overrun(t0 + limit, s0) is None
+    why = seq.overrun(t0 + limit + dt, s0)
+    assert why.startswith(f"mission overrun: {limit + dt:.6g} s on its schedule, beyond "
+                          f"{limit:.6g} s (3 x the planned ") and "in deployment with the hub at 3 of" in why
+    seq.hold(t0 + 1.0)
+    assert seq.overrun(t0 + limit + 50.0, s0) is None  # held: the clock stands
+    seq.resume(t0 + 101.0)
+    assert seq.overrun(t0 + limit + 100.0, s0) is None
+    assert seq.overrun(t0 + limit + 100.0 + dt, s0) is not None
+
+
+@pytest.mark.parametrize("name,k_hold", [("lab_ideal", 400), ("paper_fig6", 3000)])
 def test_the_safe_hold_keeps_the_hub_turning_on_a_light_hub_and_at_constant_power(name, k_hold):
     """Zero torque let the tether drag the tabletop hub from 4.3 to 0.07 rad/s in
     0.07 s; the safe hold keeps the rate the hold began at (Fig. 6: within the
@@ -118,7 +138,7 @@ def test_the_mission_starts_at_the_first_answered_state_on_any_clock():
     """MissionStart: the simulator's clock is mission time (offset exactly 0, times
     unchanged); a driver's clock has its own origin (1.7e9 s here), and the states
     streamed before the first command are not the mission's."""
-    for name in ("paper_fig5", "lab_tabletop"):  # a spin-up before the first sample, and none
+    for name in ("paper_fig5", "lab_ideal"):  # a spin-up before the first sample, and none
         setup = prepare(mission(name))
         t0, dt = setup.initial.time, setup.mission.control_period
         state = setup.initial.state
@@ -142,7 +162,7 @@ def test_the_control_loop_holds_on_the_mode_and_after_a_stall_until_the_next_mod
     """core.controller.StateAnswerer, the control node's loop (and `sling replay`'s)."""
     from sling_ros.core.controller import StateAnswerer
     from sling_ros.core.vocabulary import MODE_HOLD, MODE_RUN
-    setup = prepare(mission("lab_tabletop"))
+    setup = prepare(mission("lab_ideal"))
     dt = setup.mission.control_period
     loop = StateAnswerer(MissionController(setup), nanoseconds(3 * dt))
     s = setup.initial.state
