@@ -1,12 +1,10 @@
-# A tabletop sling: a 50 g payload on a 1 m line from a 10 cm hub, spun to 6 rad/s
-# (payload speed 6.6 m/s). Scenario B: deploy at 3 rad/s with the angle ramped
-# down from half the length (beta), then spin up at the Eq. 18 bound.
-#
-# The motor and reel are ideal here, as the paper's: the stack's process tests
-# build on this mission. lab_rig.yaml is the same sling on a rig's actuators (a
-# docked, torque-limited spin-up, a 0.5 m/s^2 reel) and deploys at 1 rad: at 90 deg
-# the 5 mm line starts tangent to the rim, where a start that lags the schedule
-# (a refused first command, once) swings it past 91 deg onto the hub.
+# The tabletop sling of lab_tabletop.yaml on ideal actuators, as the paper's: a 50 g
+# payload on a 1 m line from a 10 cm hub, spun to 6 rad/s. Scenario B: deploy at
+# 3 rad/s with the angle ramped down from half the length (beta), then spin up at
+# the Eq. 18 bound. The stack's process tests run it: it is short and exactly
+# repeatable. At 90 deg the 5 mm line starts tangent to the rim, where a start that
+# lags the schedule (a refused first command, once) swings it past 91 deg onto the
+# hub; the rig's mission deploys at 1 rad.
 scenario: B
 payload_mass: 0.05          # kg
 hub_radius: 0.1             # m

@@ -91,7 +91,7 @@ def end(proc: subprocess.Popen, timeout: float = 10.0) -> int:
 
 
 @contextmanager
-def drivers(tmp_path: Path, domain: int, name: str = "lab_tabletop", rtf: float = 1.0):
+def drivers(tmp_path: Path, domain: int, name: str = "lab_ideal", rtf: float = 1.0):
     """Motor drivers on `domain`, started apart from `sling run`: the simulator in
     realtime (its command watchdog is the drivers' contract)."""
     params = tmp_path / "drivers.params.yaml"

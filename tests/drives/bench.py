@@ -14,7 +14,7 @@ from sling_ros.drives.monitor import FeedbackMonitor
 from sling_ros.drives.rig import load_rig, rig_from_dict
 from tests.conftest import mission
 
-LAB = mission("lab_tabletop")
+LAB = mission("lab_ideal")
 SETUP = prepare(LAB)
 
 

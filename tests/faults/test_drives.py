@@ -18,7 +18,7 @@ from tests.conftest import CONFIG
 from tests.processes import SLING, assert_held, child, end, explicit_domain, sling_command
 from tests.system.test_hil import CAN_BACKENDS, emulator_states, rig_file
 
-LAB = CONFIG / "lab_tabletop.yaml"
+LAB = CONFIG / "lab_ideal.yaml"
 
 
 class Emulator:
@@ -62,7 +62,7 @@ def real_bus_rig(tmp_path, backend):
 
 def run_hil(rig: Path, tmp_path: Path, *args: str) -> subprocess.Popen:
     return subprocess.Popen(
-        sling_command("lab_tabletop", "--mode", "hil", "--rig", str(rig), "--domain",
+        sling_command("lab_ideal", "--mode", "hil", "--rig", str(rig), "--domain",
                       str(explicit_domain()), "--runs-dir", str(tmp_path / "runs"),
                       "--timeout", "120", *args),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -125,7 +125,7 @@ def test_bus_silence_loses_the_plant_and_the_drives_stop_by_themselves(real_bus_
 @pytest.mark.parametrize("backend", CAN_BACKENDS)  # ros2_control: its mission rarely gets there
 def test_a_silent_controller_is_held_by_the_drive_node_within_its_timeout(tmp_path, backend):
     run = subprocess.Popen(
-        sling_command("lab_tabletop", "--mode", "hil", "--rig", str(rig_file(tmp_path, backend)),
+        sling_command("lab_ideal", "--mode", "hil", "--rig", str(rig_file(tmp_path, backend)),
                       "--domain", str(explicit_domain()), "--runs-dir", str(tmp_path / "runs"),
                       "--timeout", "120", "--command-timeout", "0.05"),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -25,12 +25,12 @@ from tests.processes import (Probe, assert_held, child, drivers, end, explicit_d
 from tests.ros.test_nodes import read_bag
 from tests.system.test_report import SLING
 
-FINAL = mission("lab_tabletop").final_length
+FINAL = mission("lab_ideal").final_length
 DEPLOYING = 0.2  # m: mid-deployment of the lab mission (0.1 -> 1 m)
 
 
 def start_run(domain: int, *args: str) -> subprocess.Popen:
-    return subprocess.Popen(sling_command("lab_tabletop", "--mode", "drivers", "--domain",
+    return subprocess.Popen(sling_command("lab_ideal", "--mode", "drivers", "--domain",
                                           str(domain), "--command-timeout", "0.5", *args),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 

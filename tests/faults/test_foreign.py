@@ -31,7 +31,7 @@ def run_with_intruder(tmp_path, publish):
     the caller to watch."""
     domain = explicit_domain()
     with drivers(tmp_path, domain), Probe(domain, INTRUDER) as probe:
-        run = subprocess.Popen(sling_command("lab_tabletop", "--mode", "drivers", "--domain",
+        run = subprocess.Popen(sling_command("lab_ideal", "--mode", "drivers", "--domain",
                                              str(domain), "--command-timeout", "0.5"),
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
@@ -75,7 +75,7 @@ def test_commands_from_a_foreign_node_are_not_obeyed(tmp_path):
         assert max(s.tension for s in states) < 3.0  # N; the offline peak is 2.65
         held = after_the_run(probe)  # the intruder still publishing: still refused
         assert_held(held)
-        assert held[-1].state.length < mission("lab_tabletop").final_length
+        assert held[-1].state.length < mission("lab_ideal").final_length
 
 
 @pytest.mark.parametrize("future", [True, False], ids=["stamped-10000s", "stamped-now"])
@@ -84,7 +84,7 @@ def test_states_from_a_foreign_node_are_not_answered(tmp_path, future):
     stamped 10 000 s (once ended a mission "complete" after 1.7 s) or just after
     the plant's newest. The controller answers no state while it publishes; the
     simulator's watchdog holds the sling."""
-    setup = prepare(mission("lab_tabletop"))
+    setup = prepare(mission("lab_ideal"))
     forged = Plant(setup.params, setup.initial.state, setup.initial.input_energy).measure()
 
     def publish(probe):

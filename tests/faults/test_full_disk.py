@@ -32,7 +32,7 @@ def test_a_full_disk_fails_the_run_with_the_plant_safe_and_the_json_printed(tmp_
                                                                              small_disk):
     domain = explicit_domain()
     with drivers(tmp_path, domain), Probe(domain) as probe:
-        run = subprocess.Popen(sling_command("lab_tabletop", "--mode", "drivers", "--domain",
+        run = subprocess.Popen(sling_command("lab_ideal", "--mode", "drivers", "--domain",
                                              str(domain), "--command-timeout", "0.5",
                                              "--runs-dir", str(small_disk / "runs")),
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -23,7 +23,7 @@ def test_a_frozen_controller_leaves_the_sling_held_by_the_simulator():
     timeout (3 control periods, 30 ms here) the plant's own states show the winch
     stopped and the hub held at its rate; the supervisor trips on the silent
     controller, so after SIGCONT the sling stays held."""
-    ms = mission("lab_tabletop")
+    ms = mission("lab_ideal")
     specs = (SIM, CONTROLLER, SUPERVISOR)
     with realtime_graph(ms, specs) as graph:
         watcher, states = graph.watcher, graph.record_states()  # (wall time received, sample)
@@ -73,7 +73,7 @@ def test_a_stalled_simulator_is_not_a_silent_controller():
     0.05 s at most: it cannot tell whose stall it was, nor whether the supervisor
     tripped meanwhile.) The plant's own states deploy again, the simulator counts
     no watchdog event, the mission completes."""
-    ms = mission("lab_tabletop")
+    ms = mission("lab_ideal")
     specs = (SIM, CONTROLLER, SUPERVISOR)
     stall = 2 * 3 * ms.control_period  # s wall: twice the default timeout (rtf 1)
     with realtime_graph(ms, specs) as graph:

@@ -26,7 +26,7 @@ import sling_drive_node.node as drive_module
 from sling_drive_node.node import DriveNode
 from tests.conftest import CONFIG, mission
 
-LAB = mission("lab_tabletop")
+LAB = mission("lab_ideal")
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 
 

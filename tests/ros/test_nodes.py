@@ -61,7 +61,7 @@ def ros(tmp_path):
 
 def graph_params(bag=None, **changes):
     """Every node's parameters for the lab mission (the recorder writes to `bag`)."""
-    params = launcher_params(mission("lab_tabletop", **changes), "lockstep", bag=bag)
+    params = launcher_params(mission("lab_ideal", **changes), "lockstep", bag=bag)
     params.nodes[DRIVE.name]["rig"] = str(CONFIG / "drives" / "cia402_emulated.yaml")
     return params
 
@@ -377,14 +377,12 @@ class StreamingDrivers(Node):
 
     ORIGIN = 1.7e9  # s
 
-    def __init__(self, ms):
+    def __init__(self, ms, angle_bias: float = 0.0):
         from sling_ros.core.phases import prepare
-        from sling_ros.core.plant import Plant
         super().__init__("rig_drivers")
-        setup = prepare(ms)
-        ic = setup.initial
-        self.plant = Plant(setup.params, ic.state, ic.input_energy)
+        self.plant = prepare(ms).plant()
         self.dt, self.k, self.command = ms.control_period, 0, (0.0, 0.0)
+        self.angle_bias = angle_bias  # rad: the tether-angle encoder's zero off
         self.stamps: list[float] = []
         self.commands: list[float] = []  # the stamps they answer
         self.pub = self.create_publisher(JointState, names.STATE, qos.STREAM)
@@ -402,7 +400,9 @@ class StreamingDrivers(Node):
             self.k += 1
         t = self.ORIGIN + self.k * self.dt
         self.stamps.append(t)
-        self.pub.publish(convert.state_message(t, self.plant.measure()))
+        m = self.plant.measure()
+        self.pub.publish(convert.state_message(t, m._replace(
+            state=m.state._replace(phi=m.state.phi + self.angle_bias))))
 
 
 def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_path):
@@ -410,7 +410,7 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
     report begin with the state the controller's first command answers."""
     from sling_ros.cli.report import mission_samples
     from sling_ros.core.phases import prepare
-    ms = mission("lab_tabletop")
+    ms = mission("lab_ideal")
     params = launcher_params(ms, "drivers", bag=tmp_path / "bag",
                              specs=[s for s in NODES if s is not SIM])
     ros(params)
@@ -442,14 +442,14 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
 
 
 @contextmanager
-def on_streaming_drivers(ros, ms, **supervisor_params):
+def on_streaming_drivers(ros, ms, angle_bias: float = 0.0, **supervisor_params):
     """(drivers, controller, supervisor, operator, executor) of a drivers-mode graph
     on StreamingDrivers, their states streaming, the mission not yet started."""
     params = launcher_params(ms, "drivers", specs=[s for s in NODES if s not in (SIM, RECORDER)])
     params.nodes[SUPERVISOR.name].update(supervisor_params)
     ros(params)
-    nodes = drivers, ctrl, sup, op = StreamingDrivers(ms), ControlNode(), SupervisorNode(), \
-        Operator()
+    nodes = drivers, ctrl, sup, op = StreamingDrivers(ms, angle_bias), ControlNode(), \
+        SupervisorNode(), Operator()
     ex = SingleThreadedExecutor()
     for n in nodes:
         ex.add_node(n)
@@ -466,7 +466,7 @@ def test_drivers_that_stop_after_a_silent_controller_tripped_are_lost(ros):
     """Outside lockstep a plant with no new state is lost even while its last state
     is unanswered: the controller went silent (a trip), then the drivers stopped,
     and the trip's hold would wait on a plant that is gone."""
-    with on_streaming_drivers(ros, mission("lab_tabletop"), stale_timeout=0.5) as (
+    with on_streaming_drivers(ros, mission("lab_ideal"), stale_timeout=0.5) as (
             drivers, ctrl, sup, op, ex):
         assert op.call(ex, names.START).success
         spin_until(ex, lambda: len(drivers.commands) > 20)
@@ -481,12 +481,42 @@ def test_drivers_that_stop_after_a_silent_controller_tripped_are_lost(ros):
         assert time.monotonic() - stopped < 0.5 + 1.0  # stale_timeout, and the spin's slack
 
 
+def test_a_hub_held_short_of_its_rate_trips_the_mission_as_an_overrun(ros):
+    """Drivers whose tether-angle encoder reads half a count low (4096 per turn), the
+    hub's observer off: the model then sees a pull on the hub that is not there, and
+    the docked spin-up's rate loop settles just short of the deployment rate, which
+    it never reaches (offline too: tests/unit/test_robustness.py). With the tracking
+    envelope off (a hub held short of its final rate is within it), the supervisor
+    trips the mission where the offline run stops, 3 x its plan + 100 periods,
+    naming where the sling stood, and holds it: the hub turning, the winch still."""
+    from sling_ros.core.phases import prepare
+    from sling_ros.core.timebase import run_time_limit
+    ms = mission("lab_tabletop", torque_observer_gain=0.0, final_length=0.2)
+    setup = prepare(ms)
+    limit = run_time_limit(setup.plan.mission_time, ms.control_period)
+    # (one executor for the whole graph: a 30 ms hiccup is not this test's silent controller)
+    with on_streaming_drivers(ros, ms, angle_bias=-math.pi / 4096, max_tracking_error=math.inf,
+                              command_timeout=0.5) as (drivers, ctrl, sup, op, ex):
+        assert op.call(ex, names.START).success
+        spin_until(ex, lambda: sup.protection.tripped_at is not None, timeout=limit + 20.0)
+        spin_until(ex, lambda: ctrl.loop.controller.held)
+        held = drivers.plant.state
+    trips = [e for e in sup.events if e["event"].startswith("trip")]
+    assert trips[0]["event"].startswith("trip: mission overrun: "), sup.events
+    assert "in initial_spin with the hub at 2.9999" in trips[0]["event"], trips
+    t0 = setup.initial.time
+    assert t0 + limit < trips[0]["t_s"] <= t0 + limit + 2 * ms.control_period
+    assert sup.judged()[0] == "tripped"
+    assert held.theta_dot == pytest.approx(ms.deploy_start_rate, rel=1e-3)
+    assert held.length_rate == 0.0 and held.length == ms.initial_length
+
+
 def test_drives_stopped_before_the_start_trip_the_mission_as_it_starts(ros):
     """The drive node's ERROR before the start (the drives stopped, their state no
     longer the mission's initial one) trips the mission at its first state, named."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from sling_ros.core.phases import prepare
-    ms = mission("lab_tabletop")
+    ms = mission("lab_ideal")
     with on_streaming_drivers(ros, ms) as (drivers, ctrl, sup, op, ex):
         diagnostics = op.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
         diagnostics.publish(DiagnosticArray(status=[DiagnosticStatus(

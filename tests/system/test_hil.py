@@ -77,7 +77,7 @@ def wait_for_deployment(runs: Path, run: subprocess.Popen, timeout: float = 60.0
 
 
 def hil(tmp_path: Path, backend: str, *args: str) -> list[str]:
-    return sling_command("lab_tabletop", "--mode", "hil", "--rig", str(rig_file(tmp_path, backend)),
+    return sling_command("lab_ideal", "--mode", "hil", "--rig", str(rig_file(tmp_path, backend)),
                          "--domain", str(explicit_domain()), "--runs-dir", str(tmp_path / "runs"),
                          "--timeout", "120", *args)
 
@@ -107,7 +107,7 @@ def test_the_lab_mission_through_the_stack_ends_honestly_and_leaves_the_rig_stop
         # the offline prediction's peak hub rate, tether angle and final length, no
         # tension trip; how much closer it comes depends on the loop's timing, which
         # bench/hil_loop.py measures
-        offline = closed_loop("lab_tabletop").summary
+        offline = closed_loop("lab_ideal").summary
         assert result["mission_time_s"] == pytest.approx(offline["mission_time_s"], rel=0.1)
         assert result["final_length_m"] == pytest.approx(1.0, abs=1e-5)
         assert result["drivers_hold"]["why_not"] is None

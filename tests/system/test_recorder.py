@@ -42,7 +42,7 @@ def recorder(tmp_path):
         os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         bag = tmp_path / "bag"
         params = tmp_path / "params.yaml"
-        params.write_text(params_file({RECORDER.name: {**mission_parameters(mission("lab_tabletop")),
+        params.write_text(params_file({RECORDER.name: {**mission_parameters(mission("lab_ideal")),
                                                        "bag_path": str(bag)}}))
         proc = subprocess.Popen([EXE, "--ros-args", "--params-file", str(params)], env=env,
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
@@ -128,7 +128,7 @@ def test_a_run_whose_recorder_stalls_at_its_end_records_every_message(tmp_path):
     the mission's end (as a loaded machine stalls it): the simulator and the
     controller, stopped meanwhile, end only once the recorder holds all they sent."""
     domain = explicit_domain()
-    run = subprocess.Popen(sling_command("lab_tabletop", "--domain", str(domain), "--runs-dir",
+    run = subprocess.Popen(sling_command("lab_ideal", "--domain", str(domain), "--runs-dir",
                                          str(tmp_path)), stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True)
     try:
@@ -148,7 +148,7 @@ def test_a_run_whose_recorder_stalls_at_its_end_records_every_message(tmp_path):
     stamp = lambda m: m.header.stamp.sec * 10**9 + m.header.stamp.nanosec  # noqa: E731
     states = sorted({stamp(m) for topic, _, m in messages if topic == "/" + names.STATE})
     commands = {stamp(m) for topic, _, m in messages if topic == "/" + names.COMMAND}
-    step = round(mission("lab_tabletop").control_period * 1e9)
+    step = round(mission("lab_ideal").control_period * 1e9)
     assert len(states) > result["steps"] and set(np.diff(states)) == {step}
     assert set(states[:-1]) <= commands <= set(states)  # all answered, but maybe the last
     assert any(topic == "/" + names.SUMMARY for topic, _, _ in messages), \

@@ -13,13 +13,13 @@ import pytest
 from tests.system.test_ros_stack import sling_run
 
 SLING = str(Path(sys.executable).parent / "sling")
-CONFIG = str(Path(__file__).resolve().parents[2] / "config" / "lab_tabletop.yaml")
+CONFIG = str(Path(__file__).resolve().parents[2] / "config" / "lab_ideal.yaml")
 
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     runs = tmp_path_factory.mktemp("runs")
-    code, result = sling_run("lab_tabletop", "--runs-dir", str(runs), timeout=120.0)
+    code, result = sling_run("lab_ideal", "--runs-dir", str(runs), timeout=120.0)
     assert code == 0, result
     return result
 

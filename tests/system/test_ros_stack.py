@@ -92,21 +92,21 @@ def test_lockstep_power_constrained_fig6():
     assert final["input_energy_J"] == pytest.approx(400e6, rel=0.02)
 
 
-def test_lockstep_lab_rig_spins_up_docked_under_its_actuator_limits():
+def test_lockstep_lab_tabletop_spins_up_docked_under_its_actuator_limits():
     """The rig's limits (torque, reel acceleration) and its docked spin-up through the
     graph: the simulator's latch releases on the first reel-out, as offline."""
-    code, result = sling_run("lab_rig")
+    code, result = sling_run("lab_tabletop")
     assert code == 0 and result["outcome"] == "complete", result.get("violations")
     assert_clean_exits(result)
-    assert_same_as_offline(result, "lab_rig")
-    assert result["steps"] == closed_loop("lab_rig").steps
-    assert result["final_length_m"] == pytest.approx(mission("lab_rig").final_length, rel=1e-6)
+    assert_same_as_offline(result, "lab_tabletop")
+    assert result["steps"] == closed_loop("lab_tabletop").steps
+    assert result["final_length_m"] == pytest.approx(mission("lab_tabletop").final_length, rel=1e-6)
 
 
 def test_realtime_run_completes_a_lab_mission():
     """At 100 Hz on the wall clock. Idle it completes; a loaded machine may make
     commands late, and then the run must say so: degraded, with the violations."""
-    code, result = sling_run("lab_tabletop", "--mode", "realtime", *SLOW_CONTROLLER_ALLOWED,
+    code, result = sling_run("lab_ideal", "--mode", "realtime", *SLOW_CONTROLLER_ALLOWED,
                              timeout=120.0)
     assert result["mode"] == "realtime" and result["completed"]
     assert (code, result["outcome"], bool(result["violations"])) in (
@@ -118,7 +118,7 @@ def test_realtime_run_completes_a_lab_mission():
     assert [p["name"] for p in result["phases"]] == ["initial_spin", "deployment", "final_spin"]
     assert result["final_length_m"] == pytest.approx(1.0, rel=1e-6)
     # commands held across late wall-clock ticks make it differ from lockstep, but not much
-    assert result["mission_time_s"] == pytest.approx(closed_loop("lab_tabletop").summary[
+    assert result["mission_time_s"] == pytest.approx(closed_loop("lab_ideal").summary[
         "mission_time_s"], rel=0.3)
 
 
@@ -126,8 +126,8 @@ def test_a_realtime_run_that_cannot_keep_up_is_not_reported_complete():
     """At 1 kHz on the wall clock this machine's loop does not keep up (commands come
     late; once the tether went slack, then 4.2e8 N, and the run was reported
     complete). Whatever the machine: complete only if it matched the offline run."""
-    offline = closed_loop("lab_tabletop", control_period=0.001).summary
-    code, result = sling_run("lab_tabletop", "--mode", "realtime", "--set",
+    offline = closed_loop("lab_ideal", control_period=0.001).summary
+    code, result = sling_run("lab_ideal", "--mode", "realtime", "--set",
                              "control_period=0.001", timeout=120.0)
     timing = result["timing"]
     if result["outcome"] == "complete":
@@ -142,8 +142,8 @@ def test_a_realtime_run_that_cannot_keep_up_is_not_reported_complete():
 
 @pytest.mark.parametrize("action", ["hold", "abort"])
 def test_a_tension_trip_holds_or_aborts_and_every_process_exits_cleanly(action):
-    peak = closed_loop("lab_tabletop").summary["peak_tension_N"]
-    code, result = sling_run("lab_tabletop", "--tension-trip", str(0.6 * peak),
+    peak = closed_loop("lab_ideal").summary["peak_tension_N"]
+    code, result = sling_run("lab_ideal", "--tension-trip", str(0.6 * peak),
                              "--trip-action", action, timeout=120.0)
     assert code == 1
     assert_clean_exits(result)
@@ -163,7 +163,7 @@ def test_a_slack_tether_in_the_simulator_trips_and_the_sling_is_held():
     than the tether pulls, tests/unit/test_slack.py): the run is not complete, the
     supervisor trips, on the simulator's report or on the slack sample that follows it
     (whichever it hears first), and the sling is held."""
-    code, result = sling_run("lab_tabletop", "--set", "winch_accel_limit=1.0", timeout=120.0)
+    code, result = sling_run("lab_ideal", "--set", "winch_accel_limit=1.0", timeout=120.0)
     assert code == 1 and result["outcome"] == "tripped" and result["held"]
     assert result["violations"][0].startswith(
         ("simulator: slack tether within 0.01 s after t = 0 s", "slack tether: tension -"))
@@ -177,7 +177,7 @@ def test_motor_drivers_replace_the_simulator(tmp_path):
     domain = explicit_domain()
     with drivers(tmp_path, domain) as plant:
         started = time.time()
-        code, result = sling_run("lab_tabletop", "--mode", "drivers", "--domain", str(domain),
+        code, result = sling_run("lab_ideal", "--mode", "drivers", "--domain", str(domain),
                                  "--runs-dir", str(tmp_path / "runs"),
                                  *SLOW_CONTROLLER_ALLOWED, timeout=120.0)
         assert result["mode"] == "drivers" and result["completed"]
@@ -222,10 +222,10 @@ def test_motor_drivers_replace_the_simulator(tmp_path):
 
 
 def test_drivers_mode_needs_a_domain_and_says_what_is_missing():
-    code, result = sling_run("lab_tabletop", "--mode", "drivers", timeout=60.0)
+    code, result = sling_run("lab_ideal", "--mode", "drivers", timeout=60.0)
     assert code == 2 and "--domain" in result["error"]
     domain = explicit_domain()
-    code, result = sling_run("lab_tabletop", "--mode", "drivers", "--domain", str(domain),
+    code, result = sling_run("lab_ideal", "--mode", "drivers", "--domain", str(domain),
                              "--startup-timeout", "4", timeout=60.0)
     assert code == 2
     assert f"ROS domain {domain}" in result["error"]
@@ -250,7 +250,7 @@ def test_drivers_publishing_best_effort_are_named(monkeypatch):
     rig.create_publisher(JointState, names.STATE, qos_profile_sensor_data)
     rig.create_subscription(JointState, names.COMMAND, lambda msg: None, qos.STREAM)
     try:
-        code, result = sling_run("lab_tabletop", "--mode", "drivers", "--domain", str(domain),
+        code, result = sling_run("lab_ideal", "--mode", "drivers", "--domain", str(domain),
                                  "--startup-timeout", "5", timeout=60.0)
     finally:
         rig.destroy_node()

@@ -23,7 +23,7 @@ def test_a_trip_limit_and_action_set_mid_mission_act_and_are_events():
     start-up are refused by the node itself, and change nothing. (The setter is a
     node that joined before the start: a participant joining mid-mission can stall
     the loop, an open defect documented in msg_docs/interfaces.md.)"""
-    ms = mission("lab_tabletop")
+    ms = mission("lab_ideal")
     offline = simulate(ms)
     crossing = offline.series["t"][np.argmax(offline.series["tension"] >= 1.5)]
     specs = (SIM, CONTROLLER, SUPERVISOR)
@@ -70,7 +70,7 @@ def test_sling_param_sets_a_running_supervisor_and_names_what_it_refuses():
     """`sling param` from a shell, against a supervisor process: set (exit 0, the
     diagnostics show it), refused by the node (exit 2, its reason), no supervisor on
     the domain (exit 2), and what it refuses before any ROS."""
-    ms = mission("lab_tabletop")
+    ms = mission("lab_ideal")
     def param(*args):
         return subprocess.run([SLING, "param", *args, "--domain", str(graph.domain)],
                               capture_output=True, text=True, timeout=60)

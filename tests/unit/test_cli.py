@@ -52,7 +52,7 @@ def test_simulate_json_csv_and_plot(tmp_path):
 
 
 def test_simulate_table():
-    out = sling("simulate", "--config", str(CONFIG / "lab_tabletop.yaml")).stdout
+    out = sling("simulate", "--config", str(CONFIG / "lab_ideal.yaml")).stdout
     for word in ("initial_spin", "deployment", "final_spin", "peak tension", "mission time"):
         assert word in out
 
@@ -104,7 +104,7 @@ def test_shipped_ros_params_files_are_the_missions(path):
     (["--domain", "102"], "--domain 102"),
 ])
 def test_run_options_are_refused_before_any_node_starts(tmp_path, option, words):
-    out = sling("run", "--config", str(CONFIG / "lab_tabletop.yaml"), "--runs-dir",
+    out = sling("run", "--config", str(CONFIG / "lab_ideal.yaml"), "--runs-dir",
                 str(tmp_path / "runs"), "--json", *option, check=False)
     assert out.returncode == 2
     assert words in out.stderr and json.loads(out.stdout) == {"error": out.stderr.split(
@@ -131,7 +131,7 @@ def test_every_option_has_help_and_shows_its_default():
 
 
 def test_params_does_not_take_json_it_would_ignore():
-    out = sling("params", "--config", str(CONFIG / "lab_tabletop.yaml"), "--json", check=False)
+    out = sling("params", "--config", str(CONFIG / "lab_ideal.yaml"), "--json", check=False)
     assert out.returncode == 2 and "unrecognized arguments: --json" in out.stderr
 
 
@@ -158,7 +158,7 @@ def test_report_without_a_run_names_where_it_looked(tmp_path):
 def test_reported_times_carry_no_float_noise():
     """Phase times on the nanosecond grid: no -2.7e-10 s start, no 210000.00000000006 s."""
     plan = json.loads(sling("plan", "--config", str(CONFIG / "paper_fig5.yaml"), "--json").stdout)
-    run = json.loads(sling("simulate", "--config", str(CONFIG / "lab_tabletop.yaml"),
+    run = json.loads(sling("simulate", "--config", str(CONFIG / "lab_ideal.yaml"),
                            "--json").stdout)
     assert plan["mission_time_s"] == 210125.0
     for out in (plan, run):

@@ -163,4 +163,4 @@ def test_a_margin_no_ramp_can_keep_is_named():
     """The tabletop's short tether cannot turn its angle to 0 within 4 % of the final
     tension from where its deployment starts."""
     with pytest.raises(InfeasibleError, match="damping_tension_margin"):
-        mission_reference(mission("lab_tabletop", **DAMPED, beta=0.0))
+        mission_reference(mission("lab_ideal", **DAMPED, beta=0.0))

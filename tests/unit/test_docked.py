@@ -13,7 +13,7 @@ from sling_ros.core.simulate import simulate, simulate_continuous
 from tests.conftest import CONFIG, mission
 from tests.unit.test_cli import sling
 
-LAB = mission("lab_rig")
+LAB = mission("lab_tabletop")
 
 
 def docked_plant(ms=LAB) -> Plant:
@@ -80,13 +80,13 @@ def test_the_tabletop_rig_completes_within_its_actuators():
 def test_the_same_spin_up_free_on_its_short_tether_fails():
     """Free on 5 mm of line, the hard spin-up swings the payload onto the hub or slackens
     the line: why the rig docks it."""
-    sm = simulate(mission("lab_rig", spin_up="free")).summary
+    sm = simulate(mission("lab_tabletop", spin_up="free")).summary
     assert not sm["completed"] and sm["slack"] and sm["phases"][0]["name"] == "initial_spin"
 
 
 def test_the_continuous_reference_refuses_a_docked_start():
     with pytest.raises(SlingError, match="spin_up to free"):
-        simulate_continuous(mission("lab_rig", winch_accel_limit=math.inf))
+        simulate_continuous(mission("lab_tabletop", winch_accel_limit=math.inf))
 
 
 def test_a_schedule_that_ends_off_the_end_state_is_not_complete():

@@ -26,7 +26,7 @@ def test_holds_resumes_trips_watchdogs_and_the_end_are_marked_phases_are_not():
 
 
 def test_the_figure_draws_the_marks_limits_and_prediction_apart(tmp_path):
-    run = simulate(mission("lab_tabletop"))
+    run = simulate(mission("lab_ideal"))
     written = plot_mission(run.series, run.summary["phases"], [tmp_path / "m.svg",
                                                               tmp_path / "m.png"],
                            "Scenario B, lockstep", reference=run.series, events=EVENTS,

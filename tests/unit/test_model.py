@@ -40,8 +40,8 @@ def test_energy_ledger_closes_with_a_finite_winch(params, state, dt, torque):
 
 def test_energy_ledger_closes_over_whole_missions():
     """Ideal winch (impulses booked as tether work) and the paper's missions."""
-    for name, changes in (("paper_fig4", {}), ("lab_tabletop", {}), ("paper_fig6", {}),
-                          ("lab_tabletop", {"torque_limit": 0.1, "winch_accel_limit": 5.0})):
+    for name, changes in (("paper_fig4", {}), ("lab_ideal", {}), ("paper_fig6", {}),
+                          ("lab_ideal", {"torque_limit": 0.1, "winch_accel_limit": 5.0})):
         run = simulate(mission(name, **changes))
         s = run.series
         ke0 = s["kinetic_energy"][0] - s["input_energy"][0] + s["braking_energy"][0]

@@ -112,7 +112,7 @@ def test_eq28_is_the_limit_of_eq26():
 
 
 @pytest.mark.parametrize("name,extend", [("paper_fig2", 2000.0), ("paper_fig4", 0.0),
-                                         ("lab_tabletop", 0.0)])
+                                         ("lab_ideal", 0.0)])
 def test_sampled_run_converges_to_the_continuous_reference(name, extend):
     ms = mission(name)
     ref = simulate_continuous(ms, extend=extend, samples_per_period=8)  # peaks between samples

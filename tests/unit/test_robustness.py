@@ -1,6 +1,8 @@
 """The controller on a sling it does not know exactly (core.simulate.Disturbance): the
 hub's torque observer against a payload other than the mission's, and the prediction
 over a declared command delay. bench/robustness.py is the Monte Carlo."""
+import math
+
 import numpy as np
 import pytest
 
@@ -71,8 +73,28 @@ def test_an_undeclared_delay_is_what_the_fig2_law_cannot_take():
     assert widest(declared) == pytest.approx(widest(closed_loop("paper_fig2", 4400.0)), abs=1e-3)
 
 
+def test_a_tether_angle_read_half_a_count_low_stalls_the_spin_unless_the_observer_finds_it():
+    """The lab rig with its 4096-count angle encoder zeroed half a count off: the model
+    sees the tether pull on the docked hub by T r sin(1.5 mrad / 2), the rate loop
+    alone settles short of the deployment rate by twice what it corrects each period,
+    and the run stops at its time limit (3 x the plan + 100 periods), not complete.
+    The rig mission's torque observer finds the bias and completes the mission, 8 %
+    later than on an exact encoder."""
+    low = Disturbance(angle_bias=-math.pi / 4096)
+    blind = simulate(mission("lab_tabletop", torque_observer_gain=0.0), disturbance=low)
+    assert not blind.summary["completed"]
+    assert 2.9999 < blind.series["theta_dot"][-1] < 3.0 and blind.series["length"][-1] == 0.005
+    planned = blind.plan.mission_time
+    assert blind.series["t"][-1] == pytest.approx(3.0 * planned + 100 * 0.01, abs=0.011)
+    seen = simulate(mission("lab_tabletop"), disturbance=low)
+    assert seen.summary["completed"] and not seen.summary["end_state_missed"]
+    exact = closed_loop("lab_tabletop").summary["mission_time_s"]
+    assert seen.summary["mission_time_s"] < 1.1 * exact  # 12.88 s against 11.9 s
+
+
 @pytest.mark.parametrize("kwargs,words", [
     ({"mass_error": -1.0}, "mass_error = -1.0"), ({"inertia_error": float("nan")}, "inertia_error"),
+    ({"angle_bias": float("inf")}, "angle_bias = inf"),
     ({"delay": 1.5}, "delay = 1.5"), ({"delay": -1}, "delay = -1"),
 ])
 def test_a_disturbance_out_of_range_is_named(kwargs, words):

@@ -17,7 +17,7 @@ from tests.conftest import SHIPPED, closed_loop, mission
 STATE = SlingState(0.0, 3.0, 1.0, 0.0, 0.5, 0.0)  # theta, rate, phi, phi_dot, length, rate
 
 
-def protection(name="lab_tabletop", **given):
+def protection(name="lab_ideal", **given):
     p = Prediction(prepare(mission(name)))
     return Protection(Envelope.around(p, **given), p), p
 
@@ -75,7 +75,7 @@ def test_tracking_error_trips_against_the_prediction():
     """2.5 s into the lab mission's deployment the prediction has reeled ~0.4 m;
     a tether still at its start length is far off the prediction."""
     prot, p = protection()
-    setup = prepare(mission("lab_tabletop"))
+    setup = prepare(mission("lab_ideal"))
     start = setup.initial.state
     assert p.tracking_error("deployment", 0.0, start) < 1e-3
     reason = prot.update(3.0, start._replace(length=start.length), 1.0, ("deployment", 2.5))
@@ -143,7 +143,7 @@ def test_outcome(args, want):
 
 
 def test_a_hold_is_recognised_from_measured_states_only_when_it_holds():
-    p = Prediction(prepare(mission("lab_tabletop")))
+    p = Prediction(prepare(mission("lab_ideal")))
     held = [STATE._replace(theta_dot=3.0 * (1 + 1e-4 * k)) for k in range(20)]
     assert p.not_held(held) is None
     assert p.not_held([]) == "no state measured"
@@ -161,8 +161,8 @@ def test_the_safe_hold_holds_a_light_hub_when_commands_act_sooner_or_later_than_
     aimed at the state the command sent before it leads to in a period (CiA-402
     applies a command at the next SYNC), and acts `delay` periods after the state
     it answers. A deadbeat hold diverged at 0 and 2."""
-    setup = prepare(mission("lab_tabletop"))
-    run = closed_loop("lab_tabletop")
+    setup = prepare(mission("lab_ideal"))
+    run = closed_loop("lab_ideal")
     k = int(np.searchsorted(run.series["t"], 6.0))  # mid-deployment
     start = SlingState(*(run.series[c][k] for c in SlingState._fields))
     plant, hold, dt = Plant(setup.params, start), SafeHold(setup), setup.mission.control_period

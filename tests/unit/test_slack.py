@@ -15,7 +15,7 @@ def test_a_winch_that_accelerates_faster_than_the_tether_pulls_goes_slack():
     """The tabletop's deployment starts 5 mm out at 3 rad/s on a 90 deg tether: the
     tether pulls the payload in at L w^2 = 0.045 m/s^2, so a reel accelerating outward
     at 1 m/s^2 outruns it in the first step."""
-    run = simulate(mission("lab_tabletop", winch_accel_limit=1.0))
+    run = simulate(mission("lab_ideal", winch_accel_limit=1.0))
     sm = run.summary
     assert not sm["completed"]
     assert sm["slack"]["after_s"] == 0.0 and sm["slack"]["within_s"] == 0.01
@@ -40,7 +40,7 @@ def test_the_sampled_and_the_continuous_run_find_the_same_slack():
 
 
 def test_the_cli_names_the_slack_and_fails():
-    out = sling("simulate", "--config", str(CONFIG / "lab_tabletop.yaml"), "--set",
+    out = sling("simulate", "--config", str(CONFIG / "lab_ideal.yaml"), "--set",
                 "winch_accel_limit=1.0", check=False)
     assert out.returncode == 1
     assert "NOT COMPLETED" in out.stdout and "SLACK" in out.stdout

@@ -31,7 +31,7 @@ print(json.dumps({k: v.tolist() for k, v in run.series.items()}))
 """
 
 
-@pytest.mark.parametrize("name", ["lab_tabletop", "paper_fig4"])
+@pytest.mark.parametrize("name", ["lab_ideal", "paper_fig4"])
 def test_the_compiled_kernel_computes_what_its_python_source_says(name):
     """numba without fastmath keeps IEEE arithmetic operation for operation: the
     compiled run and the same code run as plain Python (NUMBA_DISABLE_JIT=1) agree
@@ -49,7 +49,7 @@ def test_the_compiled_kernel_computes_what_its_python_source_says(name):
         assert np.array_equal(compiled[key], python[key]), key
 
 
-@pytest.mark.parametrize("name", ["paper_fig4", "paper_fig6", "lab_tabletop", "paper_fig5"])
+@pytest.mark.parametrize("name", ["paper_fig4", "paper_fig6", "lab_ideal", "paper_fig5"])
 def test_the_tracker_on_measured_states_enters_each_phase_where_the_controller_did(name):
     run = closed_loop(name)
     tracker = PhaseSequence(prepare(run.mission))
@@ -126,11 +126,11 @@ def test_every_node_is_a_package_of_its_executables_name():
 
 def test_a_params_file_holds_the_mission_once_and_each_nodes_own_parameters():
     out = subprocess.run([str(os.path.join(os.path.dirname(sys.executable), "sling")), "params",
-                          "--config", str(CONFIG / "lab_tabletop.yaml"), "--mode", "realtime"],
+                          "--config", str(CONFIG / "lab_ideal.yaml"), "--mode", "realtime"],
                          capture_output=True, text=True, timeout=120, check=True)
     blocks = {name: block["ros__parameters"] for name, block in yaml.safe_load(out.stdout).items()}
     assert set(blocks["/**"]) == {p.name for p in SCHEMA}
-    assert blocks["/**"]["control_period"] == mission("lab_tabletop").control_period
+    assert blocks["/**"]["control_period"] == mission("lab_ideal").control_period
     own = {spec.name: {p.name for p in spec.params} for spec in NODES}
     for name, params in blocks.items():
         if name != "/**":

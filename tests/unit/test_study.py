@@ -15,7 +15,7 @@ from sling_ros.core.study import (END_STATE, INVALID, METRICS, SLACK, WRAPPED, d
 from tests.conftest import CONFIG, mission
 
 FIG2 = read_yaml_file(CONFIG / "paper_fig2.yaml", "mission file")
-LAB = read_yaml_file(CONFIG / "lab_tabletop.yaml", "mission file")
+LAB = read_yaml_file(CONFIG / "lab_ideal.yaml", "mission file")
 
 
 def test_vary_grammar():
