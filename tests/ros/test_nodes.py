@@ -482,28 +482,32 @@ def test_drivers_that_stop_after_a_silent_controller_tripped_are_lost(ros):
 
 
 def test_a_hub_held_short_of_its_rate_trips_the_mission_as_an_overrun(ros):
-    """Drivers whose tether-angle encoder reads half a count low (4096 per turn), the
-    hub's observer off: the model then sees a pull on the hub that is not there, and
-    the docked spin-up's rate loop settles just short of the deployment rate, which
-    it never reaches (offline too: tests/unit/test_robustness.py). With the tracking
-    envelope off (a hub held short of its final rate is within it), the supervisor
-    trips the mission where the offline run stops, 3 x its plan + 100 periods,
-    naming where the sling stood, and holds it: the hub turning, the winch still."""
+    """Drivers whose tether-angle encoder is zeroed 0.05 rad off, the hub's observer
+    off: the model sees a pull on the docked hub that is not there, and the spin-up's
+    rate loop settles short of the deployment rate, which it never reaches (offline
+    too, half a count off: tests/unit/test_robustness.py; 0.05 rad keeps it short
+    when a loaded host holds commands over two ticks). With the tracking envelope off
+    (a hub held short of its rate can be within it), the supervisor trips the
+    mission where the offline run stops, 3 x its plan + 100 periods, naming where the
+    sling stood, and holds it: the hub turning, the winch still."""
     from sling_ros.core.phases import prepare
     from sling_ros.core.timebase import run_time_limit
     ms = mission("lab_tabletop", torque_observer_gain=0.0, final_length=0.2)
     setup = prepare(ms)
     limit = run_time_limit(setup.plan.mission_time, ms.control_period)
     # (one executor for the whole graph: a 30 ms hiccup is not this test's silent controller)
-    with on_streaming_drivers(ros, ms, angle_bias=-math.pi / 4096, max_tracking_error=math.inf,
+    with on_streaming_drivers(ros, ms, angle_bias=-0.05, max_tracking_error=math.inf,
                               command_timeout=0.5) as (drivers, ctrl, sup, op, ex):
         assert op.call(ex, names.START).success
-        spin_until(ex, lambda: sup.protection.tripped_at is not None, timeout=limit + 20.0)
+        try:
+            spin_until(ex, lambda: sup.protection.tripped_at is not None, timeout=limit + 20.0)
+        except AssertionError:
+            pytest.fail(f"no trip by {sup.sim_time:.6g} s: {sup.events}")
         spin_until(ex, lambda: ctrl.loop.controller.held)
         held = drivers.plant.state
     trips = [e for e in sup.events if e["event"].startswith("trip")]
     assert trips[0]["event"].startswith("trip: mission overrun: "), sup.events
-    assert "in initial_spin with the hub at 2.9999" in trips[0]["event"], trips
+    assert "in initial_spin with the hub at 2.99" in trips[0]["event"], trips
     t0 = setup.initial.time
     assert t0 + limit < trips[0]["t_s"] <= t0 + limit + 2 * ms.control_period
     assert sup.judged()[0] == "tripped"
