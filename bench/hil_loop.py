@@ -11,8 +11,11 @@ watchdog; ros2_control: the joint states), CPU seconds per process, the outcome,
 and how close the run comes to the offline one (peak tension, final kinetic
 energy and hub rate at the mission's end).
 
-    .venv/bin/python bench/hil_loop.py [--backend cia402 ...] [--busy 0 1 2]
-        [--priority 50 0] [--repeat 1] [--json]
+    .venv/bin/python bench/hil_loop.py [--config lab_tabletop lab_ideal] [--backend cia402 ...]
+        [--busy 0 1 2] [--priority 50 0] [--repeat 1] [--json]
+
+The rig's mission (lab_tabletop: docked, torque-limited) by default; lab_ideal beside
+it compares the loop on the ideal-actuator mission the process tests run.
 """
 from __future__ import annotations
 
@@ -27,7 +30,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 SLING = str(Path(sys.executable).parent / "sling")
-CONFIG = ROOT / "config" / "lab_tabletop.yaml"
+MISSIONS = ("lab_tabletop", "lab_ideal")
 RIGS = {backend: ROOT / "config" / "drives" / f"{backend}_emulated.yaml"
         for backend in ("cia402", "odrive", "ros2_control")}
 BUSY_LOOP = "import time\nend = time.monotonic() + 120\nwhile time.monotonic() < end: pass"
@@ -67,13 +70,17 @@ def cpu_seconds(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / TICK  # utime + stime
 
 
-def run(backend: str, busy: int, priority: int) -> dict:
+def config(mission: str) -> Path:
+    return ROOT / "config" / f"{mission}.yaml"
+
+
+def run(mission: str, backend: str, busy: int, priority: int) -> dict:
     loads = [subprocess.Popen([sys.executable, "-c", BUSY_LOOP]) for _ in range(busy)]
     cpu: dict[str, float] = {}
     try:
         with tempfile.TemporaryDirectory(prefix="sling-bench-") as tmp:
             proc = subprocess.Popen(
-                [SLING, "run", "--config", str(CONFIG), "--mode", "hil", "--rig", str(RIGS[backend]),
+                [SLING, "run", "--config", str(config(mission)), "--mode", "hil", "--rig", str(RIGS[backend]),
                  "--json", "--timeout", "100", "--runs-dir", tmp,
                  "--realtime-priority", str(priority)],
                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
@@ -97,20 +104,20 @@ def run(backend: str, busy: int, priority: int) -> dict:
     return result
 
 
-def offline_summary() -> dict:
+def offline_summary(mission: str) -> dict:
     sys.path.insert(0, str(ROOT))
     from sling_ros.core.config import load_mission
     from sling_ros.core.simulate import simulate
-    return simulate(load_mission(CONFIG)).summary
+    return simulate(load_mission(config(mission))).summary
 
 
-def row(backend: str, busy: int, priority: int, r: dict, offline: dict) -> dict:
+def row(mission: str, backend: str, busy: int, priority: int, r: dict, offline: dict) -> dict:
     d, t = r.get("drives", {}), r.get("timing", {})
 
     def vs_offline(key: str) -> str:
         return f"{100 * (r[key] / offline[key] - 1):+.1f} %" if r.get(key) else "-"
     return {
-        "backend": backend, "busy_cores": busy,
+        "mission": mission, "backend": backend, "busy_cores": busy,
         "scheduler": f"FIFO {priority}" if priority else "default", "outcome": r.get("outcome"),
         "peak_tension": vs_offline("peak_tension_N"),
         "final_energy": vs_offline("final_kinetic_energy_J"),
@@ -131,6 +138,7 @@ def row(backend: str, busy: int, priority: int, r: dict, offline: dict) -> dict:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--config", nargs="+", choices=MISSIONS, default=[MISSIONS[0]])
     parser.add_argument("--backend", nargs="+", choices=list(RIGS), default=list(RIGS))
     parser.add_argument("--busy", nargs="+", type=int, choices=(0, 1, 2), default=[0, 1, 2],
                         help="cores loaded by busy loops")
@@ -139,10 +147,11 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=1, help="runs per configuration")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    offline = offline_summary()
-    rows = [row(backend, busy, priority, run(backend, busy, priority), offline)
+    offline = {mission: offline_summary(mission) for mission in args.config}
+    rows = [row(mission, backend, busy, priority, run(mission, backend, busy, priority),
+                offline[mission])
             for backend in args.backend for busy in args.busy for priority in args.priority
-            for _ in range(args.repeat)]
+            for _ in range(args.repeat) for mission in args.config]
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
@@ -153,10 +162,11 @@ def main() -> int:
         print("| " + " | ".join(str(r[k]) for k in keys) + " |")
     for r in rows:
         if r["why"]:
-            print(f"  {r['backend']}, {r['busy_cores']} busy, {r['scheduler']}: {r['why']}")
-    print("\nCPU seconds per process over a run (start-up, the 11.9 s mission, the hold check):")
+            print(f"  {r['mission']}, {r['backend']}, {r['busy_cores']} busy, {r['scheduler']}: "
+                  f"{r['why']}")
+    print("\nCPU seconds per process over a run (start-up, the 12 s mission, the hold check):")
     for r in rows:
-        print(f"  {r['backend']:<12} {r['busy_cores']} busy  {r['scheduler']:<8} " + ", ".join(f"{k} {v}" for k, v in r["cpu_s"].items()))
+        print(f"  {r['mission']:<12} {r['backend']:<12} {r['busy_cores']} busy  {r['scheduler']:<8} " + ", ".join(f"{k} {v}" for k, v in r["cpu_s"].items()))
     return 0
 
 
