@@ -92,14 +92,24 @@ def test_the_lab_mission_through_the_stack_ends_honestly_and_leaves_the_rig_stop
     result = json.loads(out.stdout)
     why = (result.get("error"), result.get("violations"), out.stderr[-2000:])
     assert OUTCOME_CODES.get(result.get("outcome")) == out.returncode, why
-    # The CAN backends complete, a loaded host too: the loop's nodes and the emulator
-    # run under SCHED_FIFO (bench/hil_loop.py: on the default scheduler, with a core
-    # busy, CiA-402 tripped and ODrive missed deadlines). ros2_control's commands come
-    # back through four ROS hops: with a core busy and the disk writing flat out, its
-    # tracking can cross the envelope's 10 % (a trip, as it must), and once in CI its
-    # joint states stopped for 0.34 s before the start (msg_docs/drives.md)
-    assert result["outcome"] in (("complete",) if backend in CAN_BACKENDS
-                                 else ("complete", "tripped")), why
+    # The CAN backends complete unless the host starves the loop: its nodes and the
+    # emulator run under SCHED_FIFO (bench/hil_loop.py measures how often, idle and
+    # loaded), yet on a shared CI host the loop was once starved (commands 5 ms after
+    # their SYNC at p50 against 1.8 ms, 83 cycles short of feedback, 4 watchdog holds),
+    # the hub fell 2-3 % short of its final rate and the run was degraded or failed,
+    # as it must be; its own timing report then names the starvation. ros2_control's
+    # commands come back through four ROS hops: with a core busy and the disk writing
+    # flat out, its tracking can cross the envelope's 10 % (a trip, as it must), and
+    # once in CI its joint states stopped for 0.34 s before the start (msg_docs/drives.md)
+    timing, drives = result.get("timing", {}), result.get("drives", {})
+    starved = (timing.get("deadline_miss_fraction", 0.0) > 0.01
+               or int(drives.get("watchdog_events", 0)) > 0)
+    honest = ("complete",) + (("degraded", "failed") if starved else ()) + (
+        () if backend in CAN_BACKENDS else ("tripped",))
+    assert result["outcome"] in honest, (why, timing, drives)
+    if result["outcome"] in ("degraded", "failed"):
+        assert any(v.startswith("deadline misses ") for v in result["violations"]) \
+            or int(drives["watchdog_events"]) > 0, why
     assert_clean_exits(result)
     last = emulator_states(Path(result["run_dir"]))[-1]
     if result["outcome"] == "complete":

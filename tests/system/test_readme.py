@@ -25,6 +25,9 @@ EXITS = {  # what the README says each ends with
     # complete; degraded, or tripped on a silent controller, when the machine makes
     # commands late (the outcome must say which)
     "--mode realtime": {0, 1, 4},
+    # complete; degraded when a shared host starves the loop of its deadlines (once in
+    # CI: the hub 1.9 % short of its final rate at the schedule's end)
+    "--mode hil": {0, 4},
 }
 OUTCOMES = {0: ("complete",), 1: ("tripped", "aborted"), 4: ("degraded",)}
 
