@@ -72,7 +72,7 @@ def test_a_stalled_simulator_is_not_a_silent_controller():
     the gap in the states' stamps, holds until the supervisor's next mode message,
     0.05 s at most: it cannot tell whose stall it was, nor whether the supervisor
     tripped meanwhile.) The plant's own states deploy again, the simulator counts
-    no watchdog event, the mission completes."""
+    no watchdog event, the mission reaches its end state."""
     ms = mission("lab_ideal")
     specs = (SIM, CONTROLLER, SUPERVISOR)
     stall = 2 * 3 * ms.control_period  # s wall: twice the default timeout (rtf 1)
@@ -91,7 +91,14 @@ def test_a_stalled_simulator_is_not_a_silent_controller():
         wait(watcher, lambda: time.monotonic() > resumed + 2.5, 5.0, "the simulator's report")
         summary = watcher.summary
         assert int(watcher.simulator[names.WATCHDOG_EVENTS_KEY]) == 0, watcher.simulator
-        assert summary["outcome"] == "complete" and not summary["held"], summary["violations"]
+        # the end state reached, nothing tripped or held. The stall costs the states the
+        # controller holds on after SIGCONT: 4-5 of ~1190 answered late (0.4 %) on an
+        # idle host. A starved host adds its own misses (1.18 % once in CI) and past 1 %
+        # the supervisor rightly calls the mission degraded, for that and nothing else
+        why = (summary["violations"], summary["timing"])
+        assert summary["outcome"] in ("complete", "degraded") and not summary["held"], why
+        if summary["outcome"] == "degraded":
+            assert [v[:16] for v in summary["violations"]] == ["deadline misses "], why
         after = [s for wall, s in states if wall > resumed]
         assert len(after) > 50, "the simulator did not go on publishing"
         reeling = [wall - resumed for wall, s in states
