@@ -102,9 +102,9 @@ def constrained_control_ii(ms: Mission, alpha: float, rate0: float | None = None
     l0 = ms.initial_length if length0 is None else length0
 
     def rhs(t, y):
-        w = w0 + alpha * t
-        phi = laws.control_ii_power_angle(power, ms.hub_inertia, m, r, w, alpha, y[0])
-        return [laws.control_ii_rate(r, w, alpha, phi, y[0])]
+        w, length = w0 + alpha * t, min(y[0], lf)  # (a trial step may pass final_length)
+        phi = laws.control_ii_power_angle(power, ms.hub_inertia, m, r, w, alpha, length)
+        return [laws.control_ii_rate(r, w, alpha, phi, length)]
 
     def reached(t, y):
         return y[0] - lf
@@ -137,10 +137,17 @@ def constrained_control_ii_alpha(ms: Mission) -> float:
         except InfeasibleError:
             return math.inf
     lo, hi = 1e-9 * alpha_hi, alpha_hi
-    while miss(hi) == math.inf:  # back off until the whole deployment is feasible
-        hi *= 0.9
-        if hi < lo:
-            raise InfeasibleError("constrained-power Control II is infeasible for this power")
+    if miss(lo) == math.inf:
+        raise InfeasibleError("constrained-power Control II is infeasible for this power")
+    if miss(hi) == math.inf:
+        # the largest feasible acceleration, by bisection: near it the tether pays out
+        # ever more slowly and the hub ends fastest (from 0.02 rad/s at 5 kW the root
+        # lies within 0.4 % of it: stepping back by a fixed factor jumps over it)
+        feasible = lo
+        while hi - feasible > 1e-6 * alpha_hi:
+            mid = 0.5 * (feasible + hi)
+            feasible, hi = (mid, hi) if miss(mid) < math.inf else (feasible, mid)
+        hi = feasible
     if miss(hi) < 0.0:
         raise InfeasibleError(f"power {ms.power_limit:g} W cannot reach deploy_end_rate {w1:g} "
                               "rad/s during a Control II deployment")
