@@ -72,8 +72,10 @@ SCHEMA: tuple[Param, ...] = (
     Param("final_spin_accel", "rad/s^2",
           "hub acceleration in an unlimited-power final spin; null: the Eq. 18 bound",
           default=None, low=0.0, nullable=True, **FINITE),
-    Param("deploy_law", "", "deployment law: at constrained power Eq. 7 on the measured state "
-          "(measured) or L(t) of Eq. 41 (scheduled); damped: the tether angle's closed loop "
+    Param("deploy_law", "", "deployment law at constrained power: on the measured state "
+          "(measured: Eq. 7, for C and D Eq. 9, all power to the hub) or on the plan "
+          "(scheduled: L(t) of Eq. 41; for C and D the hub on its planned rate within the power "
+          "limit, the winch on Eq. 9 at Eq. 43's angle); damped: the tether angle's closed loop "
           "(unlimited power, scenarios A and B)", default=DEPLOY_MEASURED, kind=str,
           choices=DEPLOY_LAWS),
     Param("damping_bandwidth", "rad/s", "damped law: the angle loop's natural frequency "

@@ -223,11 +223,27 @@ def build_phases(ms: Mission, pl: Plan, sampled: bool = True) -> tuple[PhaseFact
                 winch = WinchFeedback(lambda tau, s: laws.control_i_rate(r, s.theta_dot, ahead(s)))
             return Phase(DEPLOYMENT, hub, winch, deployed, angle)
 
-        def angle2(tau, s):  # constrained Control II: Eq. 43's angle for the measured state
+        # constrained Control II: the tether at Eq. 43's angle, P accelerates the hub at alpha
+        if ms.deploy_law == DEPLOY_SCHEDULED:
+            # the planner's deployment: the hub on w0 + alpha tau (within P), the winch on
+            # Eq. 9 at Eq. 43's angle for that rate and the measured length
+            profile = HubProfile(w0, alpha, w1)
+
+            def angle2(tau, s):
+                return laws.control_ii_power_angle(power, ms.hub_inertia, m, r, profile.rate(tau),
+                                                   alpha, s.length)
+
+            def rate2(tau, s):
+                return laws.control_ii_rate(r, profile.rate(tau), alpha, angle2(tau, s), s.length)
+            return Phase(DEPLOYMENT, profile, WinchFeedback(rate2), deployed, angle2)
+
+        # measured: P all to the hub, the winch on Eq. 9 at the measured state (as Eq. 7 in
+        # Fig. 5); at 5 kW from 0.03 rad/s its hub sags to 0.024 rad/s, ends 42 % short
+        def angle2(tau, s):
             return laws.control_ii_power_angle(power, ms.hub_inertia, m, r, s.theta_dot, alpha,
                                                s.length)
 
-        def rate2(tau, s):  # Eq. 9 on the measured state, like Eq. 7 in Fig. 5
+        def rate2(tau, s):
             return laws.control_ii_rate(r, s.theta_dot, alpha, ahead(s), s.length)
         return Phase(DEPLOYMENT, hub, WinchFeedback(rate2), deployed, angle2)
 

@@ -90,7 +90,7 @@ def test_the_continuous_reference_refuses_a_docked_start():
 
 
 def test_a_schedule_that_ends_off_the_end_state_is_not_complete():
-    """Scenario D at 5 kW from 0.03 rad/s: its hub falls to 0.024 rad/s in the first
+    """Scenario D at 5 kW from 0.03 rad/s on the measured law: its hub falls to 0.024 rad/s in the first
     hours, then accelerates at the planned rate, and the deployment ends 42 % short of
     final_rate."""
     sm = simulate(mission("paper_fig5", scenario="D", deploy_start_rate=0.03)).summary

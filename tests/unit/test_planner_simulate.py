@@ -59,6 +59,39 @@ def test_constrained_power_phase_times_match_the_planner(name, changes):
                                                         abs=ms.control_period)
 
 
+@pytest.mark.parametrize("scenario,start,end", [
+    ("C", 0.02, 0.04), ("C", 0.04, 0.045), ("D", 0.02, 0.05), ("D", 0.025, 0.05),
+    ("D", 0.04, 0.05)])
+def test_scheduled_control_ii_at_constant_power_runs_as_planned(scenario, start, end):
+    """Scenarios C and D at 5 kW, deploy_law scheduled: the hub on its planned rate
+    within the power limit, the winch on Eq. 9 at Eq. 43's angle. The run reaches
+    final rate and length (D from 0.02 rad/s 0.12 % short of the rate: its hub needs
+    all of P to keep up, and a lag is not made up), its phases within 1 % of the
+    plan's (0.20 % at most measured), and the motor spends the power: the
+    deployment's energy is P times its duration within 0.2 % (Eq. 43 saturates at
+    90 deg on the short tether at first, the hub then draws less)."""
+    ms = mission("paper_fig6", scenario=scenario, deploy_start_rate=start, deploy_end_rate=end)
+    pl = plan(ms)
+    sm = simulate(ms).summary
+    assert sm["completed"], sm["end_state_missed"] or sm["slack"]
+    assert sm["final_hub_rate_rad_s"] == pytest.approx(0.05, rel=2e-3)
+    assert sm["final_length_m"] == pytest.approx(20000.0, rel=1e-9)
+    assert [p["name"] for p in sm["phases"]] == [p.name for p in pl.phases]
+    for planned, simulated in zip(pl.phases, sm["phases"]):
+        assert simulated["duration_s"] == pytest.approx(planned.duration, rel=0.01), planned.name
+    deployment = sm["phases"][1]
+    assert deployment["input_energy_J"] == pytest.approx(
+        ms.power_limit * deployment["duration_s"], rel=2e-3)
+
+
+def test_control_ii_that_no_acceleration_brings_to_its_end_rate_is_refused():
+    """From 0.015 rad/s at 5 kW the hub cannot reach 0.05 rad/s at a constant
+    acceleration by the end of the deployment: that needs alpha below P / (I w_f)
+    of the deployed sling, and there the deployment ends at 0.026 rad/s at best."""
+    with pytest.raises(InfeasibleError, match="cannot reach deploy_end_rate 0.05 rad/s"):
+        plan(mission("paper_fig6", scenario="D", deploy_start_rate=0.015))
+
+
 def test_a_start_at_90_deg_on_a_short_tether_wraps_it_on_the_hub():
     """At 0.02 rad/s Eq. 42 asks for more than 90 deg at the start (it saturates
     there); the 1 m tether swings on past the hub's tangent, its payload into the
@@ -69,8 +102,8 @@ def test_a_start_at_90_deg_on_a_short_tether_wraps_it_on_the_hub():
 
 
 def test_constrained_control_ii_reaches_its_acceleration():
-    """Scenario D at 5 kW: after the start-up transient (Eq. 43 saturates at
-    90 deg on a short tether) the hub accelerates at the planned alpha. (From
+    """Scenario D at 5 kW, the measured law: after the start-up transient (Eq. 43
+    saturates at 90 deg on a short tether) the hub accelerates at the planned alpha. (From
     0.025 rad/s that transient wraps the tether on the hub; from 0.03 the hub
     falls to 0.024 rad/s first and ends 42 % short of final_rate: not complete.)"""
     ms = mission("paper_fig5", scenario="D", deploy_start_rate=0.03)

@@ -96,7 +96,7 @@ def test_a_plant_key_runs_the_controller_against_a_plant_it_does_not_know():
 
 
 def test_a_run_off_its_end_state_is_its_own_failure():
-    """Scenario D at 5 kW from 0.03 rad/s ends 42 % short of final_rate
+    """Scenario D at 5 kW from 0.03 rad/s on the measured law ends 42 % short of final_rate
     (tests/unit/test_docked.py): the row says so, apart from a run out of time."""
     row = run_one(read_yaml_file(CONFIG / "paper_fig5.yaml", "mission file"),
                   {"scenario": "D", "deploy_start_rate": 0.03})
