@@ -8,6 +8,7 @@
     sling replay   RUN_OR_BAG [--config FILE] [--set key=value]... [--tolerance X] [--ros]
     sling study    --config FILE --vary KEY=DIST... [--runs N] [--seed S] [--workers W]
                    [--dask ADDRESS] [--out DIR] [--json]
+    sling optimize --config FILE [--tension-limit N] [--workers W] [--out FILE.yaml] [--json]
     sling params   --config FILE [--set key=value]...    (a ROS params file)
     sling emulate  --config FILE --rig FILE
     sling param    KEY=VALUE... --domain ID   (the supervisor's limits, while it runs)
@@ -31,6 +32,7 @@ from ..core.summary import jsonable
 from ..core.timebase import on_grid
 from ..core.vocabulary import LOCKSTEP, PHASES, RUN_MODES
 from ..nodes import REALTIME_PRIORITY
+from .optimize import add_optimize_command
 from .report import LAYOUTS
 from .study import add_study_command
 from .text import fmt_si, fmt_time
@@ -490,6 +492,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                      "the header)")
     p.set_defaults(func=cmd_simulate)
     add_study_command(command)
+    add_optimize_command(command)
     p = command("run", "run the ROS stack (simulator or drivers, controller, supervisor, "
                        "recorder)", epilog=EXIT_CODES_TEXT)
     _mission_args(p)

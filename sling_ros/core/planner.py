@@ -7,6 +7,7 @@ acceleration found by shooting, as the paper's Sec. III.C suggests.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -131,6 +132,7 @@ def constrained_control_ii_alpha(ms: Mission) -> float:
     # No deployment can accelerate the final system faster than the power allows.
     alpha_hi = ms.power_limit / (laws.system_inertia(ms.hub_inertia, m, r, lf, 0.0) * w1)
 
+    @functools.lru_cache(maxsize=None)
     def miss(alpha):
         try:
             return w0 + alpha * constrained_control_ii(ms, alpha) - w1
@@ -139,14 +141,15 @@ def constrained_control_ii_alpha(ms: Mission) -> float:
     lo, hi = 1e-9 * alpha_hi, alpha_hi
     if miss(lo) == math.inf:
         raise InfeasibleError("constrained-power Control II is infeasible for this power")
+    feasible = lo
+    while miss(hi) == math.inf and hi - feasible > 1e-6 * alpha_hi:
+        # bisect toward the largest feasible acceleration until one ends past w1 (or is
+        # that edge): near it the tether pays out ever more slowly and the hub ends
+        # fastest (from 0.02 rad/s at 5 kW the root lies within 0.4 % of the edge:
+        # stepping back by a fixed factor jumped over it)
+        mid = 0.5 * (feasible + hi)
+        feasible, hi = (mid, hi) if miss(mid) < 0.0 else (feasible, mid)
     if miss(hi) == math.inf:
-        # the largest feasible acceleration, by bisection: near it the tether pays out
-        # ever more slowly and the hub ends fastest (from 0.02 rad/s at 5 kW the root
-        # lies within 0.4 % of it: stepping back by a fixed factor jumps over it)
-        feasible = lo
-        while hi - feasible > 1e-6 * alpha_hi:
-            mid = 0.5 * (feasible + hi)
-            feasible, hi = (mid, hi) if miss(mid) < math.inf else (feasible, mid)
         hi = feasible
     if miss(hi) < 0.0:
         raise InfeasibleError(f"power {ms.power_limit:g} W cannot reach deploy_end_rate {w1:g} "
