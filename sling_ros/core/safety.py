@@ -29,11 +29,14 @@ HUB_HELD = 0.01  # relative change of the hub rate a safe hold allows
 
 class Prediction:
     """The mission's offline closed-loop run (`simulate`), as the envelope's reference:
-    its peaks, and the hub rate and tether length it predicts a given time into a phase."""
+    its peaks, and the hub rate and tether length it predicts a given time into a phase.
+    Its commands act command_delay periods late, as the mission declares its rig's do:
+    run at once, a loop that leads a 2-period delay that is not there slackens the
+    Fig. 2 tether at 49 s, and an envelope around those 49 s trips the rig at 138 s."""
 
     def __init__(self, setup: MissionSetup):
-        from .simulate import simulate  # the offline run (the supervisor's only use of it)
-        run = simulate(setup)
+        from .simulate import Disturbance, simulate  # (the supervisor's only offline run)
+        run = simulate(setup, disturbance=Disturbance(delay=setup.mission.command_delay))
         s = run.series
         self.peak_tension = float(np.max(s["tension"]))
         self.peak_hub_rate = float(np.max(s["theta_dot"]))

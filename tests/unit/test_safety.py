@@ -10,6 +10,7 @@ from sling_ros.core.controller import SafeHold
 from sling_ros.core.dynamics import SlingState
 from sling_ros.core.phases import PhaseSequence, prepare
 from sling_ros.core.plant import Plant, state_after
+from sling_ros.core.simulate import Disturbance, simulate
 from sling_ros.core.safety import (CommandTiming, Envelope, LatencyHistogram, Prediction,
                                    Protection, outcome)
 from tests.conftest import SHIPPED, closed_loop, mission
@@ -20,6 +21,25 @@ STATE = SlingState(0.0, 3.0, 1.0, 0.0, 0.5, 0.0)  # theta, rate, phi, phi_dot, l
 def protection(name="lab_ideal", **given):
     p = Prediction(prepare(mission(name)))
     return Protection(Envelope.around(p, **given), p), p
+
+
+def test_the_envelope_of_a_rig_with_a_declared_delay_holds_its_run():
+    """A rig whose commands act 2 periods late (command_delay: 2, the hub observer on,
+    the damped law on the Fig. 2 sling): the prediction runs that delay too, so the
+    envelope is the whole mission's, and the rig's own run (the delay in its plant)
+    stays inside it. (Without the delay the prediction went slack at 49 s: a 3.4 kN
+    peak, a trip at 4.3 kN.)"""
+    ms = mission("paper_fig2", deploy_law="damped", command_delay=2, torque_observer_gain=0.25)
+    p = Prediction(prepare(ms))
+    rig = simulate(ms, disturbance=Disturbance(delay=2))
+    assert rig.summary["completed"]
+    assert p.peak_tension == pytest.approx(rig.summary["peak_tension_N"], rel=1e-12)
+    prot = Protection(Envelope.around(p))
+    s = rig.series
+    for k in range(len(s["t"])):
+        state = SlingState(*(s[c][k] for c in ("theta", "theta_dot", "phi", "phi_dot", "length",
+                                              "length_rate")))
+        assert prot.update(s["t"][k], state, s["tension"][k]) is None, k
 
 
 @pytest.mark.parametrize("name", SHIPPED)
