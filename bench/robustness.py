@@ -11,12 +11,21 @@ Peak tension is over the deployment and the following 4400 s, against the missio
 nominal m w^2 (L_f + r) and against the drawn payload's own; residual libration is the
 largest tether angle from one libration period after the deployment to the run's end.
 A run that went slack, wrapped its tether on the hub, missed its end state or did not
-complete counts as failed (its peak as infinite), by cause in the last column.
-Load-cell noise is not drawn: no law here reads the tension (only the supervisor does).
+complete counts as failed (its peak as infinite), by cause in the failed column.
+
+No law reads the load cell; the supervisor does. Its noise (white, 1 % of the nominal
+tension, seeded per run) is therefore judged where it lands: each completed run's
+tension, read through that noise and the rest of its states, goes through the
+supervisor's protection (core.safety, the default envelope around the mission's own
+offline prediction). The last columns count the completed runs that turned WARN
+and that tripped: with a noise-free load cell and with the noisy one, both with
+the shipped tension_filter_time 0, and with the noisy one through a filter of
+FILTER_PERIODS control periods; the trips' kinds are listed below the table.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -31,6 +40,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sling_ros.core.config import load_mission  # noqa: E402
+from sling_ros.core.dynamics import SlingState  # noqa: E402
+from sling_ros.core.phases import prepare  # noqa: E402
+from sling_ros.core.safety import Envelope, Prediction, Protection  # noqa: E402
 from sling_ros.core.simulate import Disturbance, simulate  # noqa: E402
 from sling_ros.core.study import failure  # noqa: E402
 
@@ -42,10 +54,26 @@ LAWS = {"Eq. 7, constant angle (Fig. 2)": {}, "beta ramp (Fig. 4)": {"beta": 0.6
 CONTROLLERS = {"as shipped": {},
                "delay declared, observer": {"command_delay": DELAY, "torque_observer_gain": 0.25}}
 GOAL = 1.10  # the damped law's 95th-percentile peak tension / nominal
+NOISE = 0.01  # the load cell's white noise, a fraction of the nominal tension (sd)
+FILTER_PERIODS = 5  # the supervisor's tension filter time in the last column (periods)
+SUPERVISORS = ("clean", "noisy", "filtered")  # the load cell's reading, the filter
+STATE = ("theta", "theta_dot", "phi", "phi_dot", "length", "length_rate")
 
 
-def one(job: tuple[dict, float, float]) -> dict:
-    overrides, mass_error, inertia_error = job
+def supervised(envelope: Envelope, s: dict, tension: np.ndarray) -> tuple[bool, bool, str | None]:
+    """(turned WARN, tripped, the trip's kind) of the supervisor's protection over a
+    run's states with this load-cell reading."""
+    protection, warned = Protection(envelope), False
+    for k in range(len(s["t"])):
+        protection.update(float(s["t"][k]), SlingState(*(float(s[c][k]) for c in STATE)),
+                          float(tension[k]))
+        warned = warned or (protection.filtered or 0.0) >= envelope.tension_warn
+    why = protection.reason and protection.reason.split(":")[0].split(" ")[0]
+    return warned, protection.tripped_at is not None, why
+
+
+def one(job: tuple[dict, float, float, Envelope, int]) -> dict:
+    overrides, mass_error, inertia_error, envelope, seed = job
     ms = load_mission(MISSION, overrides)
     run = simulate(ms, extend=EXTEND, disturbance=Disturbance(mass_error, inertia_error, DELAY))
     sm, s = run.summary, run.series
@@ -54,10 +82,18 @@ def one(job: tuple[dict, float, float]) -> dict:
     later = s["t"] >= end + period if math.isfinite(end) else np.zeros(len(s["t"]), bool)
     ok = sm["completed"] and bool(later.any())
     peak = sm["peak_tension_N"] / sm["nominal_tension_N"] if ok else math.inf
+    noise = np.random.default_rng(seed).normal(0.0, NOISE * sm["nominal_tension_N"], len(s["t"]))
+    filtered = dataclasses.replace(envelope, tension_filter_time=FILTER_PERIODS * ms.control_period)
+    clean = supervised(envelope, s, s["tension"]) if ok else (False, False, None)
+    noisy = supervised(envelope, s, s["tension"] + noise) if ok else (False, False, None)
+    smooth = supervised(filtered, s, s["tension"] + noise) if ok else (False, False, None)
     return {"completed": ok, "peak": peak, "peak_own": peak / (1.0 + mass_error),
             "residual_deg": math.degrees(float(np.abs(s["phi"][later]).max())) if ok else math.inf,
             "deployment_s": end if ok else math.inf,
-            "why": None if ok else failure(sm)[0] or "no libration period after it"}
+            "why": None if ok else failure(sm)[0] or "no libration period after it",
+            **{f"{what}_{k}": v for k, (w, t, why) in
+               (("clean", clean), ("noisy", noisy), ("filtered", smooth))
+               for what, v in (("warned", w), ("tripped", t), ("why", why))}}
 
 
 def main() -> int:
@@ -75,7 +111,11 @@ def main() -> int:
     with ProcessPoolExecutor(args.workers) as pool:
         for law, lo in LAWS.items():
             for controller, co in CONTROLLERS.items():
-                out = list(pool.map(one, [({**lo, **co}, m, i) for m, i in draws], chunksize=4))
+                ms = load_mission(MISSION, {**lo, **co})
+                envelope = Envelope.around(Prediction(prepare(ms)))  # as the supervisor's
+                jobs = [({**lo, **co}, m, i, envelope, args.seed * 100_000 + k)
+                        for k, (m, i) in enumerate(draws)]
+                out = list(pool.map(one, jobs, chunksize=4))
                 done = [o for o in out if o["completed"]]
                 q = {k: np.percentile([o[k] for o in out], [50, 95], method="inverted_cdf")
                      for k in
@@ -84,22 +124,35 @@ def main() -> int:
                              "completed": len(done),
                              **{f"{k}_p{p}": float(v[j]) for k, v in q.items()
                                 for j, p in enumerate((50, 95))},
-                             "failures": dict(Counter(o["why"] for o in out if o["why"]))})
+                             "failures": dict(Counter(o["why"] for o in out if o["why"])),
+                             **{f"{what}_{k}": sum(bool(o[f"{what}_{k}"]) for o in out)
+                                for what in ("warned", "tripped") for k in SUPERVISORS},
+                             "trips": {k: dict(Counter(o[f"why_{k}"] for o in out
+                                                       if o[f"why_{k}"])) for k in SUPERVISORS}})
                 print(f"  {law}, {controller}: {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     if args.json:
         print(json.dumps({"runs": args.runs, "seed": args.seed, "rows": rows}, indent=1))
         return 0
     print(f"Fig. 2 sling, {args.runs} runs (seed {args.seed}): mass +-{MASS:.0%}, inertia "
-          f"+-{INERTIA:.0%} (uniform), commands {DELAY} periods late; {time.perf_counter() - t0:.0f} s")
+          f"+-{INERTIA:.0%} (uniform), commands {DELAY} periods late, load cell +-{NOISE:.0%} "
+          f"of nominal (white); {time.perf_counter() - t0:.0f} s")
     head = ("law", "controller", "complete", "peak/nom p50", "p95", "peak/own p95",
-            "residual p95", "deployment p50", "p95", "failed")
+            "residual p95", "deployment p50", "p95", "failed",
+            "WARN " + "/".join(SUPERVISORS), "trip " + "/".join(SUPERVISORS))
     print(" | ".join(head))
     for r in rows:
         print(" | ".join([r["law"], r["controller"], f"{r['completed']}/{r['runs']}",
                           f"{r['peak_p50']:.3f}", f"{r['peak_p95']:.3f}", f"{r['peak_own_p95']:.3f}",
                           f"{r['residual_deg_p95']:.3g} deg", f"{r['deployment_s_p50']:.0f} s",
                           f"{r['deployment_s_p95']:.0f} s",
-                          ", ".join(f"{n} {k}" for k, n in r["failures"].items()) or "—"]))
+                          ", ".join(f"{n} {k}" for k, n in r["failures"].items()) or "—",
+                          "/".join(str(r[f"warned_{k}"]) for k in SUPERVISORS),
+                          "/".join(str(r[f"tripped_{k}"]) for k in SUPERVISORS)]))
+    for r in rows:
+        trips = "; ".join(f"{k}: " + ", ".join(f"{n} {why}" for why, n in c.items())
+                          for k, c in r["trips"].items() if c)
+        if trips:
+            print(f"  trips, {r['law']}, {r['controller']}: {trips}")
     damped = [r for r in rows if r["law"] == "damped"]
     own = min(r["peak_own_p95"] for r in damped)
     floor = float(np.percentile([1.0 + m for m, _ in draws], 95))
