@@ -14,7 +14,7 @@ import yaml
 from ..core.errors import ConfigError
 from ..core.optimize import Point, Search, energy_bound, optimize
 from ..core.summary import jsonable
-from .study import base_mission
+from .study import _ignore_interrupts, base_mission
 from .text import fmt_si, fmt_time
 
 
@@ -27,12 +27,19 @@ def cmd_optimize(args) -> int:
     out = output_file(args.out or f"optimized/{Path(args.config).stem}-{stamp}.yaml", "--out",
                       (".yaml", ".yml"))
     from tqdm import tqdm  # a bar on a terminal (stderr), silent otherwise
-    with ProcessPoolExecutor(args.workers) as pool, tqdm(
-            unit="run", file=sys.stderr, disable=None, dynamic_ncols=True) as bar:
-        def checked(p: Point) -> None:
-            bar.update(1)
-            bar.set_postfix_str(p.family)
-        search = optimize(base, args.tension_limit, checked, pool)
+    runs = []
+    try:
+        with ProcessPoolExecutor(args.workers, initializer=_ignore_interrupts) as pool, tqdm(
+                unit="run", file=sys.stderr, disable=None, dynamic_ncols=True) as bar:
+            def checked(p: Point) -> None:
+                runs.append(p)
+                bar.update(1)
+                bar.set_postfix_str(p.family)
+            search = optimize(base, args.tension_limit, checked, pool)
+    except KeyboardInterrupt:
+        print(f"sling optimize: stopped by Ctrl-C after {len(runs)} closed-loop runs; nothing "
+              "written", file=sys.stderr)
+        return 130
     result = report(search, args, base)
     if search.fastest:
         out.parent.mkdir(parents=True, exist_ok=True)

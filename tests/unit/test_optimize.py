@@ -1,8 +1,12 @@
 """`sling optimize`: the minimum-time schedule, planned and checked in the closed loop,
 against the paper's schedules and against what no schedule can beat."""
 import json
+import re
+import signal
 import subprocess
+import time
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import pytest
 
@@ -64,3 +68,28 @@ def test_a_tension_limit_no_schedule_can_keep_is_refused_before_any_run(limit):
     base = read_yaml_file(CONFIG / "paper_fig4.yaml", "mission file")
     with pytest.raises(ConfigError, match=r"nominal tension .* = 51250 N"):
         optimize(base, limit, checked=lambda p: pytest.fail("a run was made"))
+
+
+def test_ctrl_c_stops_the_search_and_its_workers_writing_nothing(tmp_path):
+    out = tmp_path / "stopped.yaml"
+    proc = subprocess.Popen([SLING, "optimize", "--config", str(CONFIG / "paper_fig6.yaml"),
+                             "--out", str(out), "--workers", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(8.0)  # the search under way (the mission as given, A, B: ~5 s)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert re.search(r"stopped by Ctrl-C after [1-9]\d* closed-loop runs; nothing written", err)
+    assert "Traceback" not in err and not out.exists()
+    assert not [p for p in Path("/proc").glob("[0-9]*/cmdline") if str(out).encode() in
+                _read(p)], "a worker outlived the search"
+
+
+def _read(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError:  # the process ended meanwhile
+        return b""
