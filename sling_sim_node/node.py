@@ -35,6 +35,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from sling_ros.core.config import check_simulated
 from sling_ros.core.controller import SafeHold
 from sling_ros.core.errors import CommandError
 from sling_ros.core.phases import prepare
@@ -58,6 +59,7 @@ class SimNode(Node):
     def __init__(self):
         super().__init__(SPEC.name)
         self.mission = declare_mission(self)
+        check_simulated(self.mission)
         opts = declare_checked(self, SPEC.params)
         self.mode, self.rtf = opts["mode"], opts["real_time_factor"]
         setup = prepare(self.mission)

@@ -24,13 +24,13 @@ import sys
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-from ..core.config import Mission, load_mission, parse_override
+from ..core.config import Mission, check_simulated, load_mission, parse_override
 from ..core.errors import ConfigError, SlingError
 from ..core.phases import prepare
 from ..core.simulate import COLUMNS, UNITS, Run, simulate, simulate_continuous
 from ..core.summary import jsonable
 from ..core.timebase import on_grid
-from ..core.vocabulary import LOCKSTEP, PHASES, RUN_MODES
+from ..core.vocabulary import LOCKSTEP, PHASES, RUN_MODES, SIM_MODES
 from ..nodes import REALTIME_PRIORITY
 from .optimize import add_optimize_command
 from .report import LAYOUTS
@@ -200,6 +200,7 @@ def write_csv(run: Run, path: Path) -> None:
 
 def cmd_simulate(args) -> int:
     ms = load(args)
+    check_simulated(ms)
     if args.extend < 0 or not math.isfinite(args.extend):
         raise SlingError(f"--extend {args.extend}: must be a finite number of seconds >= 0")
     plot = output_file(args.plot, "--plot", figure_types()) if args.plot else None
@@ -265,6 +266,8 @@ def node_options():
 def cmd_run(args) -> int:
     from ..launcher.mission import RunOptions, run_mission  # rclpy only when ROS is asked for
     ms = load(args)
+    if args.mode in SIM_MODES:
+        check_simulated(ms)
     opts = RunOptions(  # checks every option: a bad one stops the run before any node starts
         mode=args.mode, real_time_factor=args.real_time_factor, domain=args.domain,
         timeout=args.timeout, startup_timeout=args.startup_timeout,

@@ -50,9 +50,9 @@ SCHEMA: tuple[Param, ...] = (
           "winch acceleration limit; .inf is an ideal winch that steps to the commanded rate",
           default=INF, low=0.0),
     Param("command_delay", "periods", "control periods from a state to the moment the command "
-          "answering it acts (a rig's latency, measured on it; 0 for the simulator, which "
-          "applies each command at once); the controller commands the state it predicts for "
-          "then", default=0, kind=int, low=0.0, low_open=False, high=100.0),
+          "answering it acts (a rig's latency, measured on it; the simulator, which applies "
+          "each command at once, refuses any but 0); the controller commands the state it "
+          "predicts for then", default=0, kind=int, low=0.0, low_open=False, high=100.0),
     Param("torque_observer_gain", "", "fraction of each period's hub surprise (the measured "
           "rate against the model's prediction, as torque) added to the estimate of the torque "
           "the model misses, a payload or hub other than the mission's; 0: off. Set "
@@ -137,6 +137,16 @@ class Mission:
 
     def replace(self, **changes: Any) -> "Mission":
         return mission_from_dict({**self.to_dict(), **changes})
+
+
+def check_simulated(ms: Mission) -> None:
+    """Refuse a mission the simulator cannot stand in for: it applies each command at
+    once, so a declared command_delay (a rig's latency) has the controller lead a
+    delay that is not there, and the Fig. 2 tether slackens at 49 s."""
+    if ms.command_delay:
+        raise ConfigError(f"command_delay = {ms.command_delay}: the simulator applies each "
+                          "command at once; declare a rig's delay for its drives (--mode "
+                          "drivers or hil); a study plays one with plant.delay")
 
 
 def final_spin_accel_bound(r: float, length: float, rate: float) -> float:

@@ -129,6 +129,14 @@ def test_a_bad_parameter_stops_every_node_at_start_up(ros, changes, words):
             assert w in str(err.value), str(err.value)
 
 
+def test_the_simulator_refuses_a_delay_declared_for_a_rig(ros):
+    """command_delay is a rig's latency: the simulator, which applies each command at
+    once, cannot play that rig (the controller would lead a delay that is not there)."""
+    ros(graph_params(command_delay=2))
+    with pytest.raises(ConfigError, match="command_delay = 2: the simulator applies"):
+        SimNode()
+
+
 def test_a_bad_node_parameter_names_itself(ros):
     params = graph_params()
     params.nodes["sling_sim"]["mode"] = "warp"

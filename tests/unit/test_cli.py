@@ -102,6 +102,7 @@ def test_shipped_ros_params_files_are_the_missions(path):
     (["--startup-timeout", "inf"], "--startup-timeout inf"),
     (["--domain", "-1"], "--domain -1: a ROS_DOMAIN_ID is a whole number in [0, 101]"),
     (["--domain", "102"], "--domain 102"),
+    (["--set", "command_delay=2"], "command_delay = 2: the simulator applies each command at once"),
 ])
 def test_run_options_are_refused_before_any_node_starts(tmp_path, option, words):
     out = sling("run", "--config", str(CONFIG / "lab_ideal.yaml"), "--runs-dir",
@@ -164,3 +165,10 @@ def test_reported_times_carry_no_float_noise():
     for out in (plan, run):
         times = [out["mission_time_s"], *(p[k] for p in out["phases"] for k in ("start_s", "duration_s"))]
         assert all(t == round(t, 9) and t >= 0 for t in times if t is not None), times
+
+
+def test_simulate_refuses_a_delay_declared_for_a_rig():
+    """The offline simulator applies each command at once, as the simulator node does."""
+    out = sling("simulate", "--config", str(CONFIG / "paper_fig2.yaml"), "--set", "command_delay=2",
+                check=False)
+    assert out.returncode == 2 and "command_delay = 2: the simulator applies" in out.stderr
