@@ -24,7 +24,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from . import laws
-from .config import mission_from_dict
+from .config import check_simulated, mission_from_dict
 from .errors import ConfigError, InfeasibleError
 from .planner import plan
 from .study import run_one
@@ -157,9 +157,11 @@ def optimize(base: Mapping[str, Any], tension_limit: float | None = None,
     Raises
     ------
     ConfigError
-        The mission is invalid, or the tension limit is not above the nominal tension.
+        The mission is invalid, declares a rig's command_delay, or the tension limit is not
+        above the nominal tension.
     """
     ms = mission_from_dict(base)
+    check_simulated(ms)  # (the closed-loop check is a simulation)
     nominal = ms.payload_mass * ms.final_rate ** 2 * (ms.final_length + ms.hub_radius)
     if tension_limit is not None and not (math.isfinite(tension_limit)
                                           and tension_limit > nominal):

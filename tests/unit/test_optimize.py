@@ -93,3 +93,9 @@ def _read(path: Path) -> bytes:
         return path.read_bytes()
     except OSError:  # the process ended meanwhile
         return b""
+
+
+def test_a_rig_s_declared_delay_is_refused_before_any_run():
+    base = {**read_yaml_file(CONFIG / "paper_fig4.yaml", "mission file"), "command_delay": 2}
+    with pytest.raises(ConfigError, match="command_delay = 2: the simulator applies"):
+        optimize(base, checked=lambda p: pytest.fail("a run was made"))
