@@ -31,6 +31,14 @@ def sling_command(config: str, *args: str) -> list[str]:
     return [SLING, "run", "--config", str(CONFIG / f"{config}.yaml"), "--json", *args]
 
 
+def starved(result: dict) -> bool:
+    """A run's own report (`sling run --json`, or its summary.json) shows a host that
+    starved its loop: states answered late beyond 1 %, or the drives' watchdog holding."""
+    timing, drives = result.get("timing") or {}, result.get("drives") or {}
+    return (timing.get("deadline_miss_fraction", 0.0) > 0.01
+            or int(drives.get("watchdog_events", 0)) > 0)
+
+
 def sling_run(config: str, *args: str, timeout: float = 300.0) -> tuple[int, dict]:
     """`sling run --json` to its end: (exit code, its JSON)."""
     out = subprocess.run(sling_command(config, "--timeout", str(timeout - 30), *args),

@@ -18,7 +18,7 @@ import yaml
 from sling_ros.nodes import REALTIME_PRIORITY
 from tests.conftest import CONFIG, closed_loop
 from tests.processes import (assert_clean_exits, child, end, explicit_domain, scheduling,
-                             sling_command)
+                             sling_command, starved)
 
 RIGS = {"cia402": CONFIG / "drives" / "cia402_emulated.yaml",
         "odrive": CONFIG / "drives" / "odrive_emulated.yaml",
@@ -102,9 +102,7 @@ def test_the_lab_mission_through_the_stack_ends_honestly_and_leaves_the_rig_stop
     # flat out, its tracking can cross the envelope's 10 % (a trip, as it must), and
     # once in CI its joint states stopped for 0.34 s before the start (msg_docs/drives.md)
     timing, drives = result.get("timing", {}), result.get("drives", {})
-    starved = (timing.get("deadline_miss_fraction", 0.0) > 0.01
-               or int(drives.get("watchdog_events", 0)) > 0)
-    honest = ("complete",) + (("degraded", "failed") if starved else ()) + (
+    honest = ("complete",) + (("degraded", "failed") if starved(result) else ()) + (
         () if backend in CAN_BACKENDS else ("tripped",))
     assert result["outcome"] in honest, (why, timing, drives)
     if result["outcome"] in ("degraded", "failed"):

@@ -12,7 +12,7 @@ import subprocess
 import pytest
 
 from tests.conftest import ROOT
-from tests.processes import SLING
+from tests.processes import SLING, starved
 
 README = (ROOT / "README.md").read_text()
 BLOCKS = re.findall(r"```bash\n(.*?)```", README, flags=re.S)
@@ -26,9 +26,13 @@ EXITS = {  # what the README says each ends with
     # commands late (the outcome must say which)
     "--mode realtime": {0, 1, 4},
     # complete; degraded when a shared host starves the loop of its deadlines (once in
-    # CI: the hub 1.9 % short of its final rate at the schedule's end)
-    "--mode hil": {0, 4},
+    # CI: the hub 1.9 % short of its final rate at the schedule's end), or failed when
+    # the starved drives then let the hub drift in the post-mission hold (once in CI:
+    # 6.05 -> 6.16 rad/s, 2.1 % of states late, 4 watchdog holds); the run's own
+    # report must name the starvation (HIL_FAILED)
+    "--mode hil": {0, 4, 5},
 }
+HIL_FAILED = 5
 OUTCOMES = {0: ("complete",), 1: ("tripped", "aborted"), 4: ("degraded",)}
 
 
@@ -55,6 +59,12 @@ def test_readme_command(command, workdir):
     want = next((codes for key, codes in EXITS.items() if key in command), {0})
     assert out.returncode in want, (out.returncode, out.stdout[-1500:], out.stderr[-1500:])
     assert "Traceback" not in out.stderr
+    if "--mode hil" in command and out.returncode == HIL_FAILED:
+        newest = sorted((workdir / "runs").iterdir())[-1]
+        summary = json.loads((newest / "summary.json").read_text())
+        assert starved(summary) and "the motor drivers do not hold the sling" in out.stderr, (
+            out.stderr[-1500:], summary.get("timing"), summary.get("drives"))
+        return  # (a failed run prints its reason alone)
     assert out.stdout.strip()
     if "--json" in args:
         assert "error" not in json.loads(out.stdout)
