@@ -3,7 +3,10 @@ from outside (`sling emulate`, started by the test, faults on its standard input
 or done to a node (a signal); judged from the emulator's log of its own plant."""
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import signal
 import subprocess
 import time
 from pathlib import Path
@@ -16,7 +19,7 @@ import yaml
 from sling_ros.core.dynamics import SlingState
 from tests.conftest import CONFIG
 from tests.processes import SLING, assert_held, child, end, explicit_domain, sling_command
-from tests.system.test_hil import CAN_BACKENDS, emulator_states, rig_file
+from tests.system.test_hil import CAN_BACKENDS, emulator_states, rig_file, wait_for_deployment
 
 LAB = CONFIG / "lab_ideal.yaml"
 
@@ -129,14 +132,20 @@ def test_a_silent_controller_is_held_by_the_drive_node_within_its_timeout(tmp_pa
                       "--domain", str(explicit_domain()), "--runs-dir", str(tmp_path / "runs"),
                       "--timeout", "120", "--command-timeout", "0.05"),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    controller = None
     try:
         controller = child(run, "sling_control_node")
-        time.sleep(8.0)  # into the deployment
+        # into the deployment (on a loaded CI host the start once took longer than a fixed
+        # 8 s: the controller was stopped before the mission began, and nothing moved)
+        wait_for_deployment(tmp_path / "runs", run)
         stopped = time.monotonic()
-        subprocess.run(["kill", "-STOP", str(controller)], check=True)
+        os.kill(controller, signal.SIGSTOP)
         out, err = run.communicate(timeout=120)
     finally:
         end(run)
+        if controller is not None:  # this test stopped it: a run that ended early left it so
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(controller, signal.SIGKILL)
     result = json.loads(out)
     states = [s for s in emulator_states(Path(result["run_dir"])) if s["wall"] > stopped]
     held = next(i for i, s in enumerate(states) if s["length_rate"] == 0.0)
