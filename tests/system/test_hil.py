@@ -101,11 +101,14 @@ def test_the_lab_mission_through_the_stack_ends_honestly_and_leaves_the_rig_stop
     # commands come back through four ROS hops: with a core busy and the disk writing
     # flat out, its tracking can cross the envelope's 10 % (a trip, as it must), and
     # once in CI its joint states stopped for 0.34 s before the start (msg_docs/drives.md)
+    # A host starved harder still (37 % CPU steal, 8 % of states late, 14 watchdog
+    # holds) once let the CiA-402 run's tracking cross the 10 %: a trip, as it must
     timing, drives = result.get("timing", {}), result.get("drives", {})
-    honest = ("complete",) + (("degraded", "failed") if starved(result) else ()) + (
+    honest = ("complete",) + (("degraded", "failed", "tripped") if starved(result) else ()) + (
         () if backend in CAN_BACKENDS else ("tripped",))
     assert result["outcome"] in honest, (why, timing, drives)
-    if result["outcome"] in ("degraded", "failed"):
+    if result["outcome"] in ("degraded", "failed") or (
+            result["outcome"] == "tripped" and backend in CAN_BACKENDS):
         assert any(v.startswith("deadline misses ") for v in result["violations"]) \
             or int(drives["watchdog_events"]) > 0, why
     assert_clean_exits(result)
