@@ -28,11 +28,12 @@ EXITS = {  # what the README says each ends with
     # complete; degraded when a shared host starves the loop of its deadlines (once in
     # CI: the hub 1.9 % short of its final rate at the schedule's end), or failed when
     # the starved drives then let the hub drift in the post-mission hold (once in CI:
-    # 6.05 -> 6.16 rad/s, 2.1 % of states late, 4 watchdog holds); the run's own
-    # report must name the starvation (HIL_FAILED)
-    "--mode hil": {0, 4, 5},
+    # 6.05 -> 6.16 rad/s, 2.1 % of states late, 4 watchdog holds), or tripped on a
+    # controller it starved silent (once in CI: 0.032 s, 5.5 % late); the run's own
+    # report must name the starvation (HIL_STARVED)
+    "--mode hil": {0, 1, 4, 5},
 }
-HIL_FAILED = 5
+HIL_STARVED = {1: "controller silent", 5: "the motor drivers do not hold the sling"}
 OUTCOMES = {0: ("complete",), 1: ("tripped", "aborted"), 4: ("degraded",)}
 
 
@@ -59,12 +60,13 @@ def test_readme_command(command, workdir):
     want = next((codes for key, codes in EXITS.items() if key in command), {0})
     assert out.returncode in want, (out.returncode, out.stdout[-1500:], out.stderr[-1500:])
     assert "Traceback" not in out.stderr
-    if "--mode hil" in command and out.returncode == HIL_FAILED:
+    if "--mode hil" in command and out.returncode in HIL_STARVED:
         newest = sorted((workdir / "runs").iterdir())[-1]
         summary = json.loads((newest / "summary.json").read_text())
-        assert starved(summary) and "the motor drivers do not hold the sling" in out.stderr, (
+        said = out.stderr + " ".join(summary.get("violations", []))
+        assert starved(summary) and HIL_STARVED[out.returncode] in said, (
             out.stderr[-1500:], summary.get("timing"), summary.get("drives"))
-        return  # (a failed run prints its reason alone)
+        return  # (the host's doing, its report says so)
     assert out.stdout.strip()
     if "--json" in args:
         assert "error" not in json.loads(out.stdout)
