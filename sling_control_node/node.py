@@ -2,7 +2,9 @@
 MissionController; announces phase changes; obeys the supervisor's mode
 (hold: the safe hold, winch stopped and hub rate held, the schedule's clock
 stopped; abort: the same, for good; after a stall of its own, the same hold until
-the supervisor's next mode message says whether it tripped). Works with the
+the supervisor's next mode message says whether it tripped). Only the supervisor's
+mode is obeyed, and in realtime and drivers modes only a supervisor heard within
+supervisor_timeout: else the same hold, until its next mode. Works with the
 simulator or with real drivers alike: time is the state's stamp, the command
 answers it with the same stamp; in realtime and drivers modes it reads only the
 latest state (qos.loop_input). It answers only states of increasing stamps, and
@@ -11,7 +13,9 @@ drivers mode the one node publishing states when the mission starts.
 """
 from __future__ import annotations
 
+import math
 import sys
+import time
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -22,8 +26,8 @@ from sling_ros.core.controller import MissionController, StateAnswerer
 from sling_ros.core.phases import Resolution, prepare
 from sling_ros.core.simulate import warm_up
 from sling_ros.core.timebase import nanoseconds
-from sling_ros.core.vocabulary import DRIVERS, WAITING
-from sling_ros.nodes import CONTROLLER, SIM
+from sling_ros.core.vocabulary import DRIVERS, LOCKSTEP, WAITING
+from sling_ros.nodes import CONTROLLER, SIM, SUPERVISOR
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.guard import PublisherGuard
 from sling_ros.ros.params import declare_checked, declare_mission
@@ -50,6 +54,10 @@ class ControlNode(Node):
         gap = opts["command_timeout"] * opts["real_time_factor"] if opts["command_timeout"] \
             else 3.0 * dt
         self.loop = StateAnswerer(controller, nanoseconds(gap))
+        # the supervisor: its mode heard (wall time) no longer ago than this, or hold
+        self.supervisor_timeout = math.inf if mode == LOCKSTEP else opts["supervisor_timeout"]
+        self.mode_heard = -math.inf  # time.monotonic() of the supervisor's last mode
+        self.supervisor = PublisherGuard(self, names.SUPERVISOR_MODE, {SUPERVISOR.name})
         self.announced = None
         self.sent = 0  # commands published
         self.cmd_pub = self.create_publisher(JointState, names.COMMAND, qos.stream(mode))
@@ -93,7 +101,18 @@ class ControlNode(Node):
         return response
 
     def on_mode(self, msg: String) -> None:
+        if self.supervisor.foreign():  # none can be trusted: the loop holds (supervised)
+            self.get_logger().error(f"mode ignored: {self.supervisor.describe()}",
+                                    throttle_duration_sec=1.0)
+            return
+        self.mode_heard = time.monotonic()
         self.loop.hear_mode(msg.data)
+
+    def supervised(self) -> bool:
+        """Whether the supervisor can trip this loop: its mode topic its own, and its
+        mode heard within supervisor_timeout."""
+        return (time.monotonic() - self.mode_heard <= self.supervisor_timeout
+                and not self.supervisor.foreign())
 
     def on_state(self, msg: JointState) -> None:
         if not self.started:
@@ -108,7 +127,7 @@ class ControlNode(Node):
             self.get_logger().error(f"state ignored, no command sent: {self.plant.describe()}",
                                     throttle_duration_sec=1.0)
             return
-        cmd, note = self.loop.answer(sample)
+        cmd, note = self.loop.answer(sample, self.supervised())
         if note:
             log = self.get_logger().warn if cmd else self.get_logger().error
             log(note, throttle_duration_sec=1.0)

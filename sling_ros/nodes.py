@@ -93,9 +93,21 @@ SIM = NodeSpec(
      REAL_TIME_FACTOR, COMMAND_TIMEOUT, REALTIME_PRIORITY),
     "the plant: publishes /clock and the sling state, integrates the commands")
 
+# The supervisor repeats its mode this often (s wall). A controller that saw a gap in
+# the states holds until the next one (it cannot know whether a trip came meanwhile),
+# so this bounds that hold (at 2 Hz, a 0.5 s hold mid-deployment pushed the tabletop
+# tether beyond its angle limit).
+MODE_REPEAT = 0.05
+SUPERVISOR_TIMEOUT = Param(
+    "supervisor_timeout", "s", f"wall time without a mode message from the supervisor (it "
+    f"repeats its mode every {MODE_REPEAT:g} s) after which the controller holds the sling "
+    "until the next one: a supervisor stopped, starved or cut off cannot trip it any more "
+    "(every mode but lockstep)", default=10 * MODE_REPEAT, low=0.0)
+
 CONTROLLER = NodeSpec(
     "sling_control_node", "sling_control", CONTROL, RUN_MODES,
-    (RUN_MODE, REAL_TIME_FACTOR, COMMAND_TIMEOUT, REALTIME_PRIORITY, *RESOLUTION),
+    (RUN_MODE, REAL_TIME_FACTOR, COMMAND_TIMEOUT, SUPERVISOR_TIMEOUT, REALTIME_PRIORITY,
+     *RESOLUTION),
     "the scheduled scenario's open-loop laws: state in, commands out")
 
 SUPERVISOR = NodeSpec(

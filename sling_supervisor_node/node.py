@@ -5,7 +5,7 @@ tension, slack, hub rate and reversal, tether angle, tracking of the offline
 prediction; limits from that prediction unless given) with a latched trip that
 holds or aborts until reset; times the loop (state->command latency, deadline
 misses, a silent controller trips, a silent plant fails the mission); trips on a
-foreign publisher of the state or command stream (ros.guard); publishes
+foreign publisher of the state or command stream or of its mode (ros.guard); publishes
 /sling/telemetry for every state it takes (power, energies, nominal values,
 tracking errors, latency: core.supervision.TELEMETRY), /diagnostics (OK / WARN /
 ERROR, STALE when no new state comes) and, at the end, the mission summary with
@@ -37,7 +37,7 @@ from sling_ros.core.supervision import MeasuredRun, MissionStart, telemetry
 from sling_ros.core.vocabulary import (ABORTED, COMPLETE, DRIVERS, LOCKSTEP, MODE_ABORT,
                                        MODE_HOLD, MODE_RUN, OUTCOME_TRIPPED, PROTECTION_TRIP,
                                        PROTECTION_WARN, WAITING)
-from sling_ros.nodes import CONTROLLER, DRIVE, SIM, SUPERVISOR, command_timeout
+from sling_ros.nodes import CONTROLLER, DRIVE, MODE_REPEAT, SIM, SUPERVISOR, command_timeout
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.guard import PublisherGuard
 from sling_ros.ros.params import declare_checked, declare_mission
@@ -45,11 +45,6 @@ from sling_ros.ros.runner import run_node
 
 SPEC = SUPERVISOR
 DIAGNOSTICS_PERIOD = 0.5  # s wall
-# s wall: the mode is repeated this often; a controller that saw a gap in the states
-# holds until the next one (it cannot know whether a trip came meanwhile), so this
-# bounds that hold (at 2 Hz, a 0.5 s hold mid-deployment pushed the tabletop
-# tether beyond its angle limit)
-MODE_REPEAT = 0.05
 STATES_BEFORE_START = 1000  # kept until the first command says which one the mission starts at
 
 
@@ -112,9 +107,11 @@ class SupervisorNode(Node):
             MODE_REPEAT, lambda: self.mode_pub.publish(String(data=self.mode)),
             clock=Clock(clock_type=ClockType.STEADY_TIME)))
         # who publishes the loop's streams (ros.guard): a foreign publisher trips
+        # and of its own mode, which the controller obeys
         self.stream_guards = (PublisherGuard(self, names.STATE,
-                                      None if opts["mode"] == DRIVERS else {SIM.name}),
-                       PublisherGuard(self, names.COMMAND, {CONTROLLER.name}))
+                                             None if opts["mode"] == DRIVERS else {SIM.name}),
+                              PublisherGuard(self, names.COMMAND, {CONTROLLER.name}),
+                              PublisherGuard(self, names.SUPERVISOR_MODE, {SPEC.name}))
         self.create_subscription(String, names.PHASE, self.on_phase, qos.LATCHED)
         self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self.on_diagnostics,
                                  qos.DIAGNOSTICS)
@@ -247,8 +244,8 @@ class SupervisorNode(Node):
         self.check_liveness(wall)
 
     def check_publishers(self) -> None:
-        """A foreign publisher on the state or command stream trips: none of their
-        messages can be trusted (ros.guard)."""
+        """A foreign publisher on the state or command stream, or on the mode topic,
+        trips: none of their messages can be trusted (ros.guard)."""
         if self.summary_sent or not self.start.started or self.protection.tripped_at is not None:
             return
         for guard in self.stream_guards:
@@ -295,7 +292,9 @@ class SupervisorNode(Node):
               and (silent <= self.timing.timeout or not self.lockstep)):
             self.lost = (f"plant silent: no new state for {wall - self.last_new_state_wall:.3g} s "
                          f"(last at {self.sim_time:.6g} s)")
-            self.event(self.lost)
+            # a plant that comes back (a stall, this node's own among them) finds the
+            # mission over: not one to go on with unwatched
+            self.set_mode(MODE_ABORT, self.lost)
             self.finish()
 
     def take(self, sample) -> None:

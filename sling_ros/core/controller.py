@@ -188,7 +188,8 @@ class StateAnswerer:
     states answered in non-decreasing stamp order; after a gap of more than
     `stall_gap_ns` between answered states (a stall of this loop's or the plant's:
     the supervisor may have tripped meanwhile, its hold not heard yet) held until the
-    supervisor's next mode message."""
+    supervisor's next mode message; so is a state answered while the supervisor is
+    not heard (`supervised` False: silent too long, or its topic not its own)."""
 
     def __init__(self, controller: MissionController, stall_gap_ns: int):
         self.controller = controller
@@ -202,7 +203,7 @@ class StateAnswerer:
         self.mode = mode
         self.modes_heard += 1
 
-    def answer(self, sample: Sample) -> Answer:
+    def answer(self, sample: Sample, supervised: bool = True) -> Answer:
         """The command answering a measured state (at its time on the plant's clock)."""
         stamp_ns, t = sample.stamp_ns, sample.t
         if stamp_ns < self.last_stamp:
@@ -213,6 +214,9 @@ class StateAnswerer:
             self.stalled_at = self.modes_heard
             note = (f"{(stamp_ns - self.last_stamp) / 1e9:.3g} s since the last answered "
                     "state: holding until the supervisor's next mode")
+        elif not supervised:
+            self.stalled_at = self.modes_heard
+            note = "the supervisor not heard: holding until its next mode"
         self.last_stamp = stamp_ns
         if self.stalled_at is not None and self.modes_heard > self.stalled_at:
             self.stalled_at = None  # the supervisor has spoken since

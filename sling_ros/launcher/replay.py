@@ -3,7 +3,8 @@ itself, its executable in a process of its own on a ROS domain of its own, in
 lockstep: each state waits for its command. The controller runs in drivers mode
 with this process as its plant (the one node publishing states); the recorded
 supervisor modes are published before the states they preceded, each
-acknowledged before the next state goes out.
+acknowledged before the next state goes out, by a node of the supervisor's name
+that repeats the mode as the supervisor does (the controller obeys no other).
 """
 from __future__ import annotations
 
@@ -13,8 +14,8 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from ..core.controller import Answer, Command
-from ..core.vocabulary import DRIVERS
-from ..nodes import CONTROLLER, REALTIME_PRIORITY, REAL_TIME_FACTOR
+from ..core.vocabulary import DRIVERS, MODE_RUN
+from ..nodes import CONTROLLER, MODE_REPEAT, REALTIME_PRIORITY, REAL_TIME_FACTOR, SUPERVISOR
 from .processes import RunError, graph_params, ros_domain, start_nodes, stop_nodes
 
 STARTUP_TIMEOUT = 30.0  # s wall: the controller up, discovered and started
@@ -29,6 +30,11 @@ class ControllerOverRos:
         self.node, self.executor = node, executor
         self.state_pub, self.mode_pub = state_pub, mode_pub
         self.commands: dict[int, tuple[float, float]] = {}
+        self.mode = MODE_RUN
+
+    def repeat_mode(self) -> None:
+        from std_msgs.msg import String
+        self.mode_pub.publish(String(data=self.mode))
 
     def on_command(self, msg) -> None:
         from ..ros import convert
@@ -41,6 +47,7 @@ class ControllerOverRos:
     def hear_mode(self, mode: str) -> None:
         from rclpy.duration import Duration
         from std_msgs.msg import String
+        self.mode = mode
         self.mode_pub.publish(String(data=mode))
         self.mode_pub.wait_for_all_acked(Duration(seconds=ANSWER_TIMEOUT))
 
@@ -80,14 +87,17 @@ def controller_over_ros(mission, params: dict):
         context = rclpy.Context()
         rclpy.init(context=context, domain_id=domain)
         node = rclpy.create_node("sling_replay", context=context)
+        supervisor = rclpy.create_node(SUPERVISOR.name, context=context)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
+        executor.add_node(supervisor)
         try:
             loop = ControllerOverRos(node, executor,
                                      node.create_publisher(JointState, names.STATE,
                                                            qos.stream(DRIVERS)),
-                                     node.create_publisher(String, names.SUPERVISOR_MODE,
-                                                           qos.LATCHED))
+                                     supervisor.create_publisher(String, names.SUPERVISOR_MODE,
+                                                                 qos.LATCHED))
+            supervisor.create_timer(MODE_REPEAT, loop.repeat_mode)
             commands = node.create_subscription(JointState, names.COMMAND, loop.on_command,
                                                 qos.stream(DRIVERS))
             start = node.create_client(Trigger, names.START)
@@ -112,6 +122,7 @@ def controller_over_ros(mission, params: dict):
             yield loop
         finally:
             executor.shutdown()
+            supervisor.destroy_node()
             node.destroy_node()
             rclpy.try_shutdown(context=context)
             stop_nodes(procs)

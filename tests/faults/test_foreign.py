@@ -1,6 +1,6 @@
 """A foreign node on the run's domain, as a stray test script or a misconfigured
-rig would be: its commands are not obeyed, its states not answered, and the run
-trips naming it; judged from the plant's own states after the run. Lab runs on
+rig would be: its commands are not obeyed, its states not answered, its
+supervisor modes not heeded, and the run trips naming it; judged from the plant's own states after the run. Lab runs on
 motor drivers (the simulator standing in), each on a ROS domain of its own."""
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from contextlib import contextmanager
 
 import pytest
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 from sling_ros.core.phases import prepare
 from sling_ros.core.plant import Plant
@@ -101,3 +102,25 @@ def test_states_from_a_foreign_node_are_not_answered(tmp_path, future):
         assert any(name in violation for name in NAMED), violation
         assert_held(after_the_run(probe))
         assert not result["completed"]
+
+
+def test_supervisor_modes_from_a_foreign_node_are_not_heeded(tmp_path):
+    """It publishes `run` on the supervisor's mode topic every 10 ms, as a stray
+    script would undo a trip's hold. The supervisor trips naming it; the
+    controller, its supervisor no longer the only voice there, takes no mode
+    message and holds; after the run the drivers hold by themselves."""
+    def publish(probe):
+        pub = probe.node.create_publisher(String, names.SUPERVISOR_MODE, qos.LATCHED)
+        probe.node.create_timer(0.01, lambda: pub.publish(String(data="run")))
+    with run_with_intruder(tmp_path, publish) as (code, result, probe, began):
+        assert code == 1 and result["outcome"] == "tripped", result.get("violations")
+        violation = result["violations"][0]
+        assert violation.startswith("foreign publisher(s) on /sling/supervisor/mode")
+        assert any(name in violation for name in NAMED), violation
+        # from the trip on (the winch's stop at its acceleration limit aside), through
+        # the run's end and after it, the plant's own states show the sling held
+        tripped = next(e["t_s"] for e in result["events"] if e["event"].startswith("trip"))
+        during = [s for s in probe.since(began) if s.t > tripped + 0.3]
+        held = after_the_run(probe)  # the intruder still publishing
+        assert_held(during + held, rel=0.012)  # the controller's hold, then the drivers'
+        assert held[-1].state.length < mission("lab_ideal").final_length

@@ -1,5 +1,6 @@
 """Faults injected from outside the code, judged from the plant's own states: the
-controller process frozen by SIGSTOP in a realtime run. Real processes on a ROS
+controller, the simulator or the supervisor process frozen by SIGSTOP in a
+realtime run. Real processes on a ROS
 domain of their own, started and ended by PID, every wait bounded."""
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import pytest
 from sling_ros.nodes import CONTROLLER, SIM, SUPERVISOR
 from sling_ros.ros import names
 from tests.conftest import mission
-from tests.processes import realtime_graph, wait
+from tests.processes import assert_held, realtime_graph, wait
 
 FREEZE = 1.5  # s wall the controller is stopped for
 SETTLE = 0.25  # s wall after the freeze begins: the 30 ms watchdog has fired by then
@@ -105,4 +106,50 @@ def test_a_stalled_simulator_is_not_a_silent_controller():
                    if wall > resumed + 0.05 and s.state.length_rate > 0.0]
         assert reeling and reeling[0] < 0.5, "the winch did not reel out again"
         assert after[-1].state.length == pytest.approx(ms.final_length, abs=1e-3)
+    assert graph.codes == {spec.executable: 0 for spec in specs}, graph.codes
+
+
+def test_a_frozen_supervisor_leaves_the_sling_held_by_the_controller():
+    """Stopped, the supervisor could trip nothing: the controller, its mode unheard for
+    supervisor_timeout (0.5 s), holds the sling, as the plant's own states show while
+    it is stopped. Running again, it finds a gap of seconds in its account, which it
+    cannot tell from a silent controller or plant: a trip or a lost plant, and the
+    sling stays held (a mission it finds complete must be at its end state); every
+    process exits by itself."""
+    ms = mission("lab_ideal")
+    specs = (SIM, CONTROLLER, SUPERVISOR)
+    timeout = CONTROLLER.param("supervisor_timeout").default
+    with realtime_graph(ms, specs) as graph:
+        watcher, states = graph.watcher, graph.record_states()  # (wall time received, sample)
+        supervisor = graph.process(SUPERVISOR)
+        assert watcher.start_mission()[0]
+        wait(watcher, lambda: states and states[-1][1].state.length > 0.2, 30.0, "deploying")
+        frozen_at = time.monotonic()
+        supervisor.send_signal(signal.SIGSTOP)
+        try:
+            wait(watcher, lambda: time.monotonic() > frozen_at + timeout + FREEZE, 2 * FREEZE
+                 + 5.0, "the freeze")
+        finally:
+            supervisor.send_signal(signal.SIGCONT)
+        # when each state was published (rtf 1), from the least delayed one (see above)
+        offset = max(s.t - wall for wall, s in states if s.state.length > 0.2)
+        held = [s for _, s in states
+                if frozen_at + timeout + SETTLE < s.t - offset < frozen_at + timeout + FREEZE]
+        assert len(held) > 50, "the simulator went on publishing during the freeze"
+        # the controller's hold, its commands a period late or more: within the 1.2 %
+        # msg_docs/interfaces.md (Safety) gives for it mid-deployment; the winch still
+        assert_held(held, rel=0.012)
+        assert held[0].state.length < ms.final_length and held[0].state.theta_dot > 2.9
+        wait(watcher, lambda: watcher.finished, 60.0, "the supervisor's summary")
+        ended = time.monotonic()
+        wait(watcher, lambda: time.monotonic() > ended + 1.5, 5.0, "a second more")
+        after = [s for wall, s in states if wall > ended + 0.5]
+        assert len(after) > 50, "the simulator did not go on publishing"
+        summary = watcher.summary
+        if summary["outcome"] == "complete":
+            assert after[-1].state.length == pytest.approx(ms.final_length, abs=1e-3)
+        else:  # back, it blamed the gap it saw on the controller or the plant: held
+            assert summary["outcome"] in ("tripped", "aborted", "failed"), summary["outcome"]
+            assert summary["violations"] or summary["lost"], summary
+            assert_held(after, rel=0.012)
     assert graph.codes == {spec.executable: 0 for spec in specs}, graph.codes

@@ -185,3 +185,13 @@ def test_the_control_loop_holds_on_the_mode_and_after_a_stall_until_the_next_mod
     assert not loop.controller.held
     cmd, note = loop.answer(Sample(5 * step, 5 * dt, s, 0.0, 0.0))  # older than the last answered
     assert cmd is None and "before the last answered one" in note
+    # the supervisor not heard (silent, or its topic not its own): the same hold, until a
+    # mode message says whether it tripped meanwhile
+    cmd, note = loop.answer(Sample(13 * step, 13 * dt, s, 0.0, 0.0), supervised=False)
+    assert loop.controller.held and cmd.winch_rate == 0.0
+    assert "the supervisor not heard" in note
+    loop.answer(Sample(14 * step, 14 * dt, s, 0.0, 0.0))
+    assert loop.controller.held  # heard again, but no mode message yet
+    loop.hear_mode(MODE_RUN)
+    cmd, note = loop.answer(Sample(15 * step, 15 * dt, s, 0.0, 0.0))
+    assert not loop.controller.held and note is None
