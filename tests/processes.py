@@ -222,16 +222,17 @@ class Graph:
 
 
 @contextmanager
-def realtime_graph(ms, specs, name: str = "fault_probe", ready=None):
-    """Start `specs` in realtime (rtf 1) on the mission `ms`, wait (bounded) until
-    `ready(watcher)` (default: the watcher sees the loop's nodes matched, as `sling
-    run` waits before a start), and end them by PID on the way out."""
+def realtime_graph(ms, specs, name: str = "fault_probe", ready=None, options=None):
+    """Start `specs` in realtime (rtf 1) on the mission `ms` (with the node `options`
+    each declares), wait (bounded) until `ready(watcher)` (default: the watcher sees
+    the loop's nodes matched, as `sling run` waits before a start), and end them by
+    PID on the way out."""
     from sling_ros.core.vocabulary import REALTIME
     from sling_ros.launcher.processes import start_nodes, stop_nodes
     from sling_ros.launcher.watcher import GraphWatcher
     with ros_domain(None) as domain, tempfile.TemporaryDirectory(prefix="sling-graph-") as tmp:
         params = Path(tmp) / "params.yaml"
-        params.write_text(graph_params(ms, REALTIME, 1.0, specs=specs).text())
+        params.write_text(graph_params(ms, REALTIME, 1.0, options, specs=specs).text())
         procs = start_nodes(specs, params, domain, Path(tmp))
         graph = Graph(domain, procs, GraphWatcher(domain, name=name))
         try:
