@@ -27,6 +27,7 @@ from ..core.vocabulary import (DRIVER_MODES, DRIVERS, HIL, LOCKSTEP, OUTCOME_ABO
                                OUTCOME_TRIPPED, RUN_MODES)
 from ..drives.rig import COMMAND_DELAY_CYCLES, load_rig
 from ..drives.scaling import Scaling
+from ..recording.bag import message_counts
 from ..nodes import (COMMAND_TIMEOUT, CONTROLLER, DRIVE, NODES, REALTIME_PRIORITY, RECORDER,
                      SIM, SUPERVISOR, command_timeout)
 from .processes import (DOMAIN_IDS,  RunError, dead, graph, graph_params, ros_domain,
@@ -190,6 +191,8 @@ def _run(ms: Mission, opts: RunOptions, progress) -> tuple[int, dict]:
             for last in (RECORDER.executable, EMULATOR):
                 codes.update(stop_nodes([(n, p) for n, p in procs if n == last]))
         result.update(mode=opts.mode, ros_domain_id=domain, node_exit_codes=codes)
+        if bag is not None and codes.get(RECORDER.executable) == 0:
+            code = _check_recording(bag, result, code)
         killed = [n for n, c in codes.items() if c == -signal.SIGKILL]
         if killed:
             result["killed_after_grace"] = killed
@@ -205,6 +208,22 @@ def _run(ms: Mission, opts: RunOptions, progress) -> tuple[int, dict]:
                 result["error"] = "; ".join(filter(None, (result.get("error"), (
                     f"summary.json not written: {exc}"))))
         return code, result
+
+
+def _check_recording(bag: Path, result: dict, code: int) -> int:
+    """A bag with fewer states than the supervisor took is a violation (a complete
+    mission is then degraded): the middleware can lose a writer's path to a
+    recorder the host stalled (msg_docs/interfaces.md, Recording). The exit code."""
+    steps = result.get("steps")
+    recorded = message_counts(bag).get("/" + names.STATE, 0)
+    if steps is None or recorded >= steps:
+        return code
+    result.setdefault("violations", []).append(
+        f"recording incomplete: the bag holds {recorded} states of the {steps} the supervisor took")
+    if result.get("outcome") == OUTCOME_COMPLETE:
+        result["outcome"] = OUTCOME_DEGRADED
+        return code or EXIT_CODES[OUTCOME_DEGRADED]
+    return code
 
 
 def _node_options(opts: RunOptions) -> dict:

@@ -113,6 +113,16 @@ def bag_metadata(files: Sequence[FileInfo], topics: dict[str, Topic], custom_dat
     }
 
 
+def message_counts(bag: Path) -> dict[str, int]:
+    """Messages per topic, as the bag's metadata.yaml lists them ({} without one)."""
+    try:
+        info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        return {t["topic_metadata"]["name"]: int(t["message_count"])
+                for t in info["topics_with_message_count"]}
+    except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError):
+        return {}
+
+
 def write_metadata(bag: Path, info: dict) -> None:
     tmp = bag / "metadata.yaml.tmp"
     tmp.write_text(yaml.dump({"rosbag2_bagfile_information": info}, Dumper=YAML_DUMPER,

@@ -274,3 +274,26 @@ files:
 custom_data: {sling.mission: 'scenario: A'}
 ros_distro: rosbags
 """
+
+
+def test_a_bag_short_of_the_supervisors_states_degrades_a_complete_run(tmp_path):
+    """`sling run`'s count of the bag's states against the supervisor's: what the
+    middleware lost to a stalled recorder is a violation, never a clean run."""
+    from sling_ros.launcher.mission import EXIT_CODES, _check_recording
+    from sling_ros.recording.bag import message_counts
+    bag = new_bag(tmp_path / "bag")
+    for k in range(30):
+        bag.write(STATE, k * 10**9, joint_state(k))
+    bag.close()
+    assert message_counts(tmp_path / "bag") == {STATE: 30}
+    assert message_counts(tmp_path / "none") == {}
+    enough = {"steps": 30, "outcome": "complete", "violations": []}
+    assert _check_recording(tmp_path / "bag", enough, 0) == 0 and enough["violations"] == []
+    short = {"steps": 31, "outcome": "complete", "violations": []}
+    assert _check_recording(tmp_path / "bag", short, 0) == EXIT_CODES["degraded"]
+    assert short["outcome"] == "degraded"
+    assert short["violations"] == ["recording incomplete: the bag holds 30 states of the 31 the "
+                                   "supervisor took"]
+    tripped = {"steps": 31, "outcome": "tripped", "violations": ["tension"]}
+    assert _check_recording(tmp_path / "bag", tripped, 1) == 1 and tripped["outcome"] == "tripped"
+    assert len(tripped["violations"]) == 2
