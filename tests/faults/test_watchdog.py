@@ -12,7 +12,7 @@ import pytest
 from sling_ros.nodes import CONTROLLER, SIM, SUPERVISOR
 from sling_ros.ros import names
 from tests.conftest import mission
-from tests.processes import assert_held, realtime_graph, wait
+from tests.processes import assert_held, realtime_graph, starved, wait
 
 FREEZE = 1.5  # s wall the controller is stopped for
 SETTLE = 0.25  # s wall after the freeze begins: the 30 ms watchdog has fired by then
@@ -91,7 +91,11 @@ def test_a_stalled_simulator_is_not_a_silent_controller():
         wait(watcher, lambda: watcher.finished, 30.0, "the supervisor's summary")
         wait(watcher, lambda: time.monotonic() > resumed + 2.5, 5.0, "the simulator's report")
         summary = watcher.summary
-        assert int(watcher.simulator[names.WATCHDOG_EVENTS_KEY]) == 0, watcher.simulator
+        # the stall alone fires nothing; a host that starved the controller beyond the
+        # stall's own late states can, rightly (once in CI at 37 % CPU steal), and the
+        # supervisor's timing then shows it
+        watchdog = int(watcher.simulator[names.WATCHDOG_EVENTS_KEY])
+        assert watchdog == 0 or starved(summary), (watcher.simulator, summary["timing"])
         # the end state reached, nothing tripped or held. The stall costs the states the
         # controller holds on after SIGCONT: 4-5 of ~1190 answered late (0.4 %) on an
         # idle host. A starved host adds its own misses (1.18 % once in CI) and past 1 %
