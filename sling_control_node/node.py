@@ -92,6 +92,10 @@ class ControlNode(Node):
         if self.plant.foreign():
             response.success, response.message = False, self.plant.describe()
             return response
+        if self.mode_heard == -math.inf or not self.supervised():  # (discovery may not
+            # have named it yet): nothing starts that the supervisor could not stop
+            response.success, response.message = False, names.SUPERVISOR_UNHEARD
+            return response
         response.success, response.message = True, "mission started"
         # The first command answers the next state, not one seen before the start: that
         # one may predate the recorder (and the supervisor) having matched the plant,

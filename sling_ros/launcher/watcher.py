@@ -180,8 +180,14 @@ class GraphWatcher:
 
     def start_mission(self, timeout: float = 10.0) -> tuple[bool | None, str]:
         """Call the controller's start service: (accepted, its message); None: no
-        answer in time."""
-        return self._call(self._start, timeout)
+        answer in time. Asked again while the controller has not heard the
+        supervisor yet (discovery names a node 0.1-0.3 s after its topics)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            accepted, message = self._call(self._start, max(0.1, deadline - time.monotonic()))
+            if message != names.SUPERVISOR_UNHEARD or time.monotonic() > deadline:
+                return accepted, message
+            self.spin(0.05)
 
     def abort_mission(self, timeout: float = 5.0) -> tuple[bool | None, str]:
         """Call the supervisor's abort service: (accepted, its message)."""

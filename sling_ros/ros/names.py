@@ -14,6 +14,7 @@ TELEMETRY = "sling/telemetry"  # sensor_msgs/JointState (a named vector), superv
 
 START = "sling/start"  # std_srvs/Trigger, controller
 ALREADY_STARTED = "already started"  # its refusal of a second start
+SUPERVISOR_UNHEARD = "the supervisor's mode not heard yet"  # START refused: ask again
 HOLD = "sling/hold"  # std_srvs/Trigger, supervisor
 RESUME = "sling/resume"
 ABORT = "sling/abort"

@@ -214,10 +214,17 @@ class Operator(Node):
         for st in msg.status:
             self.diag[st.name] = st
 
-    def call(self, executor, service):
-        future = self.triggers[service].call_async(self.Trigger.Request())
-        spin_until(executor, future.done)
-        return future.result()
+    def call(self, executor, service, timeout: float = 10.0):
+        """The service's answer; a start asked again while the controller has not yet
+        heard the supervisor (as `sling run` asks)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            future = self.triggers[service].call_async(self.Trigger.Request())
+            spin_until(executor, future.done)
+            result = future.result()
+            if result.message != names.SUPERVISOR_UNHEARD or time.monotonic() > deadline:
+                return result
+            executor.spin_once(timeout_sec=0.05)
 
 
 def supervisor_status(op):
