@@ -18,6 +18,21 @@ FREEZE = 1.5  # s wall the controller is stopped for
 SETTLE = 0.25  # s wall after the freeze begins: the 30 ms watchdog has fired by then
 
 
+def freeze_when_deploying(graph, spec, states, seconds: float) -> float:
+    """Start the mission; once the tether is deploying, stop `spec`'s process for
+    `seconds` (SIGSTOP, then SIGCONT); when the freeze began (time.monotonic())."""
+    watcher = graph.watcher
+    assert watcher.start_mission()[0]
+    wait(watcher, lambda: states and states[-1][1].state.length > 0.2, 30.0, "deploying")
+    frozen_at = time.monotonic()
+    graph.process(spec).send_signal(signal.SIGSTOP)
+    try:
+        wait(watcher, lambda: time.monotonic() > frozen_at + seconds, seconds + 5.0, "the freeze")
+    finally:
+        graph.process(spec).send_signal(signal.SIGCONT)
+    return frozen_at
+
+
 def test_a_frozen_controller_leaves_the_sling_held_by_the_simulator():
     """Without a watchdog the simulator integrates the last command on and on: the
     winch goes on reeling out and the hub on accelerating. With it, within its
@@ -28,16 +43,7 @@ def test_a_frozen_controller_leaves_the_sling_held_by_the_simulator():
     specs = (SIM, CONTROLLER, SUPERVISOR)
     with realtime_graph(ms, specs) as graph:
         watcher, states = graph.watcher, graph.record_states()  # (wall time received, sample)
-        controller = graph.process(CONTROLLER)
-        assert watcher.start_mission()[0]
-        wait(watcher, lambda: states and states[-1][1].state.length > 0.2, 30.0, "deploying")
-        frozen_at = time.monotonic()
-        controller.send_signal(signal.SIGSTOP)
-        try:
-            wait(watcher, lambda: time.monotonic() > frozen_at + FREEZE, FREEZE + 5.0,
-                 "the freeze")
-        finally:
-            controller.send_signal(signal.SIGCONT)
+        frozen_at = freeze_when_deploying(graph, CONTROLLER, states, FREEZE)
         # when each state was published (rtf 1: stamp - offset on the wall clock), from
         # the least delayed one: on a loaded machine this probe receives late
         offset = max(s.t - wall for wall, s in states if s.state.length > 0.2)  # running
@@ -125,16 +131,7 @@ def test_a_frozen_supervisor_leaves_the_sling_held_by_the_controller():
     timeout = CONTROLLER.param("supervisor_timeout").default
     with realtime_graph(ms, specs) as graph:
         watcher, states = graph.watcher, graph.record_states()  # (wall time received, sample)
-        supervisor = graph.process(SUPERVISOR)
-        assert watcher.start_mission()[0]
-        wait(watcher, lambda: states and states[-1][1].state.length > 0.2, 30.0, "deploying")
-        frozen_at = time.monotonic()
-        supervisor.send_signal(signal.SIGSTOP)
-        try:
-            wait(watcher, lambda: time.monotonic() > frozen_at + timeout + FREEZE, 2 * FREEZE
-                 + 5.0, "the freeze")
-        finally:
-            supervisor.send_signal(signal.SIGCONT)
+        frozen_at = freeze_when_deploying(graph, SUPERVISOR, states, timeout + FREEZE)
         # when each state was published (rtf 1), from the least delayed one (see above)
         offset = max(s.t - wall for wall, s in states if s.state.length > 0.2)
         held = [s for _, s in states
