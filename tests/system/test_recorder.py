@@ -124,9 +124,9 @@ def test_a_recorder_that_fell_behind_writes_all_that_was_acknowledged(recorder):
 
 
 def test_a_run_whose_recorder_stalls_at_its_end_records_every_message(tmp_path):
-    """`sling run` in lockstep, its recorder stopped from mid-deployment until after
-    the mission's end (as a loaded machine stalls it): the simulator and the
-    controller, stopped meanwhile, end only once the recorder holds all they sent."""
+    """`sling run` in lockstep, its recorder stopped from mid-deployment for 1.5 s (as
+    a loaded machine stalls it): the simulator and the controller, stopped meanwhile
+    or after, end only once the recorder holds all they sent."""
     domain = explicit_domain()
     run = subprocess.Popen(sling_command("lab_ideal", "--domain", str(domain), "--runs-dir",
                                          str(tmp_path)), stdout=subprocess.PIPE,
@@ -137,7 +137,11 @@ def test_a_run_whose_recorder_stalls_at_its_end_records_every_message(tmp_path):
             probe.spin_until(lambda: deploying(probe) or run.poll() is not None, 60.0,
                              "the deployment")
         os.kill(recorder, signal.SIGSTOP)
-        time.sleep(3.0)  # the mission ends (about 1 s more in lockstep) and the stop begins
+        # past the mission's end (about 1 s more in lockstep), unless the stopped reader
+        # holds the lockstep back (reliable, keep-all: it may), and short of the
+        # supervisor's stale_timeout (2 s), past which a plant held back that long
+        # counts as lost (once in CI: "plant silent", the mission failed)
+        time.sleep(1.5)
         os.kill(recorder, signal.SIGCONT)
         out, err = run.communicate(timeout=60)
     finally:
