@@ -151,7 +151,11 @@ def test_a_lost_drive_node_leaves_the_drives_stopping_by_themselves(tmp_path, ba
     finally:
         end(run)
     result = json.loads(out)
-    assert result["outcome"] == "failed", err  # a lost node fails the mission
+    # a lost node fails the mission; a host that starved the loop can trip it before
+    # the kill (once in CI: a drive watchdog hold at 0.6 s, the tether then 0.05 %
+    # beyond its angle limit), its report naming the starvation
+    assert result["outcome"] == "failed" or (
+        result["outcome"] == "tripped" and starved(result)), (result["violations"], err)
     assert run.returncode == OUTCOME_CODES[result["outcome"]], err
     states = emulator_states(Path(result["run_dir"]))
     moving = [s for s in states if s["length_rate"] > 0.01]
