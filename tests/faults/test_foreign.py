@@ -14,6 +14,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from sling_ros.core.phases import prepare
+from sling_ros.core.vocabulary import MODE_RUN
 from sling_ros.core.plant import Plant
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.guard import UNNAMED
@@ -111,7 +112,7 @@ def test_supervisor_modes_from_a_foreign_node_are_not_heeded(tmp_path):
     message and holds; after the run the drivers hold by themselves."""
     def publish(probe):
         pub = probe.node.create_publisher(String, names.SUPERVISOR_MODE, qos.LATCHED)
-        probe.node.create_timer(0.01, lambda: pub.publish(String(data="run")))
+        probe.node.create_timer(0.01, lambda: pub.publish(String(data=MODE_RUN)))
     with run_with_intruder(tmp_path, publish) as (code, result, probe, began):
         assert code == 1 and result["outcome"] == "tripped", result.get("violations")
         violation = result["violations"][0]

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from sling_ros.nodes import CONTROLLER, SIM, SUPERVISOR
+from sling_ros.nodes import CONTROLLER, SIM, SUPERVISOR, SUPERVISOR_TIMEOUT
 from sling_ros.ros import names
 from tests.conftest import mission
 from tests.processes import assert_held, realtime_graph, starved, wait
@@ -128,7 +128,7 @@ def test_a_frozen_supervisor_leaves_the_sling_held_by_the_controller():
     process exits by itself."""
     ms = mission("lab_ideal")
     specs = (SIM, CONTROLLER, SUPERVISOR)
-    timeout = CONTROLLER.param("supervisor_timeout").default
+    timeout = SUPERVISOR_TIMEOUT.default
     with realtime_graph(ms, specs) as graph:
         watcher, states = graph.watcher, graph.record_states()  # (wall time received, sample)
         frozen_at = freeze_when_deploying(graph, SUPERVISOR, states, timeout + FREEZE)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from sling_ros.core.simulate import simulate
-from sling_ros.nodes import CONTROLLER, SIM, SUPERVISOR
+from sling_ros.nodes import COMMAND_TIMEOUT, CONTROLLER, SIM, SUPERVISOR
 from tests.conftest import mission
 from tests.processes import SLING, realtime_graph, wait
 
@@ -31,7 +31,8 @@ def test_a_trip_limit_and_action_set_mid_mission_act_and_are_events():
     # a controller silent for 0.5 s trips, not for the default 30 ms: this host's rclpy
     # round trip reaches 25 ms idle (ROS_ON_THIS_MACHINE.md), and 1 run in 4 tripped
     # so before the tension could (the default is the fault tests' subject)
-    with realtime_graph(ms, specs, name="param_probe", options={"command_timeout": 0.5}) as graph:
+    with realtime_graph(ms, specs, name="param_probe",
+                        options={COMMAND_TIMEOUT.name: 0.5}) as graph:
         watcher = graph.watcher
         watcher.watch_states()
         assert watcher.start_mission()[0]
