@@ -27,6 +27,7 @@ from pathlib import Path
 from ..core.config import Mission, check_simulated, load_mission, parse_override
 from ..core.errors import ConfigError, SlingError
 from ..core.phases import prepare
+from ..core.schema import REQUIRED
 from ..core.simulate import COLUMNS, UNITS, Run, simulate, simulate_continuous
 from ..core.summary import jsonable
 from ..core.timebase import on_grid
@@ -517,8 +518,9 @@ def build_parser() -> argparse.ArgumentParser:
                        **({"choices": param.choices} if param.choices else
                           {"type": str if param.kind is str else float}),
                        metavar=None if param.choices else METAVARS.get(param.unit, param.unit),
-                       help=f"{param.description} (default: "
-                            f"{'derived' if param.default is None else param.default})")
+                       help=f"{param.description} (default: " + (
+                           "none" if param.default is REQUIRED else
+                           "derived" if param.default is None else f"{param.default}") + ")")
     p.add_argument("--no-record", action="store_true",
                    help="do not record the run (default: a rosbag2 bag in the run directory)")
     p.add_argument("--runs-dir", default="runs", metavar="DIR",
