@@ -16,11 +16,16 @@ complete counts as failed (its peak as infinite), by cause in the failed column.
 No law reads the load cell; the supervisor does. Its noise (white, 1 % of the nominal
 tension, seeded per run) is therefore judged where it lands: each completed run's
 tension, read through that noise and the rest of its states, goes through the
-supervisor's protection (core.safety, the default envelope around the mission's own
-offline prediction). The last columns count the completed runs that turned WARN
-and that tripped: with a noise-free load cell and with the noisy one, both with
-the shipped tension_filter_time 0, and with the noisy one through a filter of
-FILTER_PERIODS control periods; the trips' kinds are listed below the table.
+supervisor's protection as the node runs it (core.safety, the default envelope around
+the mission's own offline prediction, the phases tracked on the measured states). The
+supervisor columns count the completed runs that turned WARN and that tripped:
+clean, a noise-free load cell; noisy, the noisy one with its noise not declared
+(load_cell_noise 0), as the supervisor shipped before it had the key; declared, the
+noise declared; filtered, declared and through a filter of FILTER_PERIODS control
+periods. The trips' kinds are listed below the table. Then a slack tether: from
+halfway through each completed run's deployment the cell reads its noise alone, and
+the last column gives how many of those the supervisor found slack, and the latest
+it took to (declared, unfiltered).
 """
 from __future__ import annotations
 
@@ -41,7 +46,7 @@ sys.path.insert(0, str(ROOT))
 
 from sling_ros.core.config import load_mission  # noqa: E402
 from sling_ros.core.dynamics import SlingState  # noqa: E402
-from sling_ros.core.phases import prepare  # noqa: E402
+from sling_ros.core.phases import MissionSetup, PhaseSequence, prepare  # noqa: E402
 from sling_ros.core.safety import Envelope, Prediction, Protection  # noqa: E402
 from sling_ros.core.simulate import Disturbance, simulate  # noqa: E402
 from sling_ros.core.study import failure  # noqa: E402
@@ -56,44 +61,62 @@ CONTROLLERS = {"as shipped": {},
 GOAL = 1.10  # the damped law's 95th-percentile peak tension / nominal
 NOISE = 0.01  # the load cell's white noise, a fraction of the nominal tension (sd)
 FILTER_PERIODS = 5  # the supervisor's tension filter time in the last column (periods)
-SUPERVISORS = ("clean", "noisy", "filtered")  # the load cell's reading, the filter
+SUPERVISORS = ("clean", "noisy", "declared", "filtered")  # the cell's reading, noise, filter
 STATE = ("theta", "theta_dot", "phi", "phi_dot", "length", "length_rate")
 
 
-def supervised(envelope: Envelope, s: dict, tension: np.ndarray) -> tuple[bool, bool, str | None]:
-    """(turned WARN, tripped, the trip's kind) of the supervisor's protection over a
-    run's states with this load-cell reading."""
-    protection, warned = Protection(envelope), False
+def supervised(envelope: Envelope, p: Prediction, setup: MissionSetup, s: dict,
+               tension: np.ndarray) -> tuple[bool, float | None, str | None]:
+    """(turned WARN, when it tripped, the trip's kind) of the supervisor's protection
+    over a run's states with this load-cell reading."""
+    protection, tracker, warned = Protection(envelope, p), PhaseSequence(setup), False
     for k in range(len(s["t"])):
-        protection.update(float(s["t"][k]), SlingState(*(float(s[c][k]) for c in STATE)),
-                          float(tension[k]))
+        t, state = float(s["t"][k]), SlingState(*(float(s[c][k]) for c in STATE))
+        ph, tau = tracker.update(t, state)
+        if protection.update(t, state, float(tension[k]), (ph.name, tau)):
+            break
         warned = warned or (protection.filtered or 0.0) >= envelope.tension_warn
     why = protection.reason and protection.reason.split(":")[0].split(" ")[0]
-    return warned, protection.tripped_at is not None, why
+    return warned, protection.tripped_at, why
 
 
-def one(job: tuple[dict, float, float, Envelope, int]) -> dict:
-    overrides, mass_error, inertia_error, envelope, seed = job
+def one(job: tuple[dict, float, float, Envelope, Prediction, int]) -> dict:
+    overrides, mass_error, inertia_error, envelope, prediction, seed = job
     ms = load_mission(MISSION, overrides)
-    run = simulate(ms, extend=EXTEND, disturbance=Disturbance(mass_error, inertia_error, DELAY))
+    setup = prepare(ms)
+    run = simulate(setup, extend=EXTEND, disturbance=Disturbance(mass_error, inertia_error, DELAY))
     sm, s = run.summary, run.series
     end = sm["mission_time_s"]
     period = 2.0 * math.pi / (ms.final_rate * math.sqrt(ms.hub_radius / ms.final_length))
     later = s["t"] >= end + period if math.isfinite(end) else np.zeros(len(s["t"]), bool)
     ok = sm["completed"] and bool(later.any())
     peak = sm["peak_tension_N"] / sm["nominal_tension_N"] if ok else math.inf
-    noise = np.random.default_rng(seed).normal(0.0, NOISE * sm["nominal_tension_N"], len(s["t"]))
-    filtered = dataclasses.replace(envelope, tension_filter_time=FILTER_PERIODS * ms.control_period)
-    clean = supervised(envelope, s, s["tension"]) if ok else (False, False, None)
-    noisy = supervised(envelope, s, s["tension"] + noise) if ok else (False, False, None)
-    smooth = supervised(filtered, s, s["tension"] + noise) if ok else (False, False, None)
+    deployment = next((ph for ph in sm["phases"] if ph["name"] == "deployment"), None)
+    t_slack = (deployment["start_s"] + 0.5 * deployment["duration_s"]) if ok else math.nan
+    sd = NOISE * sm["nominal_tension_N"]
+    noise = np.random.default_rng(seed).normal(0.0, sd, len(s["t"]))
+    declared = dataclasses.replace(envelope, load_cell_noise=sd)
+    readings = {"clean": (envelope, s["tension"]), "noisy": (envelope, s["tension"] + noise),
+                "declared": (declared, s["tension"] + noise),
+                "filtered": (dataclasses.replace(
+                    declared, tension_filter_time=FILTER_PERIODS * ms.control_period),
+                    s["tension"] + noise)}
+    judged = {k: supervised(e, prediction, setup, s, reading) if ok else (False, None, None)
+              for k, (e, reading) in readings.items()}
+    # the tether slack from halfway through the deployment: s until the supervisor trips
+    # on it (inf: never); None when it tripped before, or the run did not complete
+    slack_found, before = None, judged["declared"][1]
+    if ok and (before is None or before >= t_slack):
+        cut = np.where(s["t"] >= t_slack, noise, s["tension"] + noise)
+        _, tripped, why = supervised(declared, prediction, setup, s, cut)
+        slack_found = tripped - t_slack if why == "slack" else math.inf
     return {"completed": ok, "peak": peak, "peak_own": peak / (1.0 + mass_error),
             "residual_deg": math.degrees(float(np.abs(s["phi"][later]).max())) if ok else math.inf,
             "deployment_s": end if ok else math.inf,
             "why": None if ok else failure(sm)[0] or "no libration period after it",
-            **{f"{what}_{k}": v for k, (w, t, why) in
-               (("clean", clean), ("noisy", noisy), ("filtered", smooth))
-               for what, v in (("warned", w), ("tripped", t), ("why", why))}}
+            "slack_found_s": slack_found,
+            **{f"{what}_{k}": v for k, (w, t, why) in judged.items()
+               for what, v in (("warned", w), ("tripped", t is not None), ("why", why))}}
 
 
 def main() -> int:
@@ -112,8 +135,9 @@ def main() -> int:
         for law, lo in LAWS.items():
             for controller, co in CONTROLLERS.items():
                 ms = load_mission(MISSION, {**lo, **co})
-                envelope = Envelope.around(Prediction(prepare(ms)))  # as the supervisor's
-                jobs = [({**lo, **co}, m, i, envelope, args.seed * 100_000 + k)
+                prediction = Prediction(prepare(ms))
+                envelope = Envelope.around(prediction)  # as the supervisor's
+                jobs = [({**lo, **co}, m, i, envelope, prediction, args.seed * 100_000 + k)
                         for k, (m, i) in enumerate(draws)]
                 out = list(pool.map(one, jobs, chunksize=4))
                 done = [o for o in out if o["completed"]]
@@ -125,6 +149,10 @@ def main() -> int:
                              **{f"{k}_p{p}": float(v[j]) for k, v in q.items()
                                 for j, p in enumerate((50, 95))},
                              "failures": dict(Counter(o["why"] for o in out if o["why"])),
+                             "slack_cut": len(cut := [o["slack_found_s"] for o in done
+                                                      if o["slack_found_s"] is not None]),
+                             "slack_found": sum(math.isfinite(c) for c in cut),
+                             "slack_found_max_s": max(cut, default=math.nan),
                              **{f"{what}_{k}": sum(bool(o[f"{what}_{k}"]) for o in out)
                                 for what in ("warned", "tripped") for k in SUPERVISORS},
                              "trips": {k: dict(Counter(o[f"why_{k}"] for o in out
@@ -138,7 +166,7 @@ def main() -> int:
           f"of nominal (white); {time.perf_counter() - t0:.0f} s")
     head = ("law", "controller", "complete", "peak/nom p50", "p95", "peak/own p95",
             "residual p95", "deployment p50", "p95", "failed",
-            "WARN " + "/".join(SUPERVISORS), "trip " + "/".join(SUPERVISORS))
+            "WARN " + "/".join(SUPERVISORS), "trip " + "/".join(SUPERVISORS), "slack found")
     print(" | ".join(head))
     for r in rows:
         print(" | ".join([r["law"], r["controller"], f"{r['completed']}/{r['runs']}",
@@ -147,7 +175,9 @@ def main() -> int:
                           f"{r['deployment_s_p95']:.0f} s",
                           ", ".join(f"{n} {k}" for k, n in r["failures"].items()) or "—",
                           "/".join(str(r[f"warned_{k}"]) for k in SUPERVISORS),
-                          "/".join(str(r[f"tripped_{k}"]) for k in SUPERVISORS)]))
+                          "/".join(str(r[f"tripped_{k}"]) for k in SUPERVISORS),
+                          f"{r['slack_found']}/{r['slack_cut']} within "
+                          f"{r['slack_found_max_s']:.3g} s" if r["slack_cut"] else "—"]))
     for r in rows:
         trips = "; ".join(f"{k}: " + ", ".join(f"{n} {why}" for why, n in c.items())
                           for k, c in r["trips"].items() if c)

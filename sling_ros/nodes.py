@@ -124,6 +124,10 @@ SUPERVISOR = NodeSpec(
               "1.25 x the predicted peak tension", runtime=True),
      Param("tension_filter_time", "s", "time constant of the tension low-pass filter (sim time)",
            default=0.0, low=0.0, low_open=False, runtime=True),
+     Param("load_cell_noise", "N", "rms noise of one tension sample (the rig's load cell, "
+           "measured): slack is judged against it, where the cell can tell slack from taut "
+           "(msg_docs/interfaces.md, Safety); 0: a filtered tension below 0 is slack",
+           default=0.0, low=0.0, low_open=False),
      _derived("max_hub_rate", "rad/s", "hub rate that trips", "1.1 x the predicted peak"),
      _derived("max_tether_angle", "rad", "tether angle (either way) that trips",
               "1.1 x the predicted peak"),

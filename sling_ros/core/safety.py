@@ -25,6 +25,7 @@ TETHER_ANGLE_MARGIN = 1.1
 TRACKING_ERROR = 0.1  # of the prediction's scales (peak hub rate, final length)
 WINCH_STOPPED = 1e-3  # of the prediction's peak winch rate: the winch counts as stopped
 HUB_HELD = 0.01  # relative change of the hub rate a safe hold allows
+SLACK_SIGMAS = 5.0  # a noisy load cell's slack: this many sd of its filtered noise (Protection)
 
 
 class Prediction:
@@ -46,6 +47,7 @@ class Prediction:
         self.final_length = setup.mission.final_length
         self._starts = dict(run.transitions)
         self._t, self._rate, self._length = s["t"], s["theta_dot"], s["length"]
+        self._tension = s["tension"]
 
     def winch_stopped(self, s: SlingState) -> bool:
         """The winch is still, to WINCH_STOPPED of the mission's peak winch rate."""
@@ -76,6 +78,11 @@ class Prediction:
         return (float(np.interp(t + tau, self._t, self._rate)),
                 float(np.interp(t + tau, self._t, self._length)))
 
+    def tension(self, phase: str, tau: float) -> float | None:
+        """The predicted tension (N) `tau` s into `phase`; None as for `reference`."""
+        t = self._starts.get(phase)
+        return None if t is None else float(np.interp(t + tau, self._t, self._tension))
+
     def tracking_error(self, phase: str, tau: float, s: SlingState) -> float:
         """max(|hub rate error| / peak hub rate, |length error| / final length) against
         the prediction `tau` s into `phase`; 0 where there is nothing to track."""
@@ -87,18 +94,21 @@ class Prediction:
 
 
 # The limits a user may set (the supervisor's parameters of these names); the rest derived.
-LIMITS = ("tension_warn", "tension_trip", "tension_filter_time", "max_hub_rate",
-          "max_tether_angle", "max_tracking_error")
+LIMITS = ("tension_warn", "tension_trip", "tension_filter_time", "load_cell_noise",
+          "max_hub_rate", "max_tether_angle", "max_tracking_error")
 
 
 @dataclass(frozen=True)
 class Envelope:
     """Limits on the measured state. Tension is judged low-pass filtered (time
-    constant `tension_filter_time`, s); a hub rate below `min_hub_rate` is a reversal."""
+    constant `tension_filter_time`, s), read through a load cell of white noise
+    `load_cell_noise` (N, sd of one sample); a hub rate below `min_hub_rate` is a
+    reversal."""
 
     tension_warn: float  # N
     tension_trip: float  # N
     tension_filter_time: float  # s
+    load_cell_noise: float  # N
     max_hub_rate: float  # rad/s
     min_hub_rate: float  # rad/s
     max_tether_angle: float  # rad, |phi|
@@ -111,6 +121,7 @@ class Envelope:
         theirs, tracking error 0.1, a reversal when it keeps the hub turning forward."""
         derived = dict(tension_warn=TENSION_WARN_MARGIN * p.peak_tension,
                        tension_trip=TENSION_TRIP_MARGIN * p.peak_tension, tension_filter_time=0.0,
+                       load_cell_noise=0.0,
                        max_hub_rate=HUB_RATE_MARGIN * p.peak_hub_rate,
                        min_hub_rate=0.0 if p.lowest_hub_rate > 0.0 else -math.inf,
                        max_tether_angle=TETHER_ANGLE_MARGIN * p.peak_tether_angle,
@@ -127,12 +138,22 @@ class Envelope:
 class Protection:
     """The envelope on each measured sample: WARN above the tension warning, and a
     trip, latched until `reset`, on the first violation (named in `reason`). The
-    low-pass filter keeps a single noisy tension sample from tripping."""
+    low-pass filter keeps a single noisy tension sample from tripping.
+
+    Slack: a taut tether pulls, a slack one reads 0 plus the load cell's noise. The
+    filtered tension counts as slack when it is both within k = SLACK_SIGMAS sd of
+    its noise above 0 and more than k sd below the least a taut tether may pull:
+    the prediction's tension (0 where there is none to compare with) / 1.25, as it
+    may pull 1.25 x before it trips. That is, below min(k sd, predicted / 1.25 -
+    k sd). A noise-free cell (sd 0) is slack below 0. Where the prediction pulls
+    less than 2.5 k sd the cell cannot tell slack from taut, and a reading trips
+    only k sd below that least: on a taut tether, one noise draw in 3.5 million."""
 
     def __init__(self, envelope: Envelope, prediction: Prediction | None = None):
         self.envelope = envelope
         self.prediction = prediction
         self.filtered: float | None = None
+        self.filtered_noise = envelope.load_cell_noise  # N: sd of the filtered tension's noise
         self.peak_filtered = -math.inf
         self.tripped_at: float | None = None
         self.reason: str | None = None  # the violation that tripped
@@ -144,12 +165,13 @@ class Protection:
         (phase, time into it on the schedule's clock). Return the violation that
         tripped now, if one did."""
         if math.isfinite(tension):
-            tc = self.envelope.tension_filter_time
+            tc, sd = self.envelope.tension_filter_time, self.envelope.load_cell_noise
             if self.filtered is None or tc == 0.0:
                 self.filtered = tension
-            else:
+            else:  # the filter's noise variance follows it from the first sample's sd^2
                 a = 1.0 - math.exp(-max(0.0, t - self._last_t) / tc)
                 self.filtered += a * (tension - self.filtered)
+                self.filtered_noise = math.hypot((1.0 - a) * self.filtered_noise, a * sd)
             self._last_t = t
             self.peak_filtered = max(self.peak_filtered, self.filtered)
         if self.tripped_at is not None:
@@ -164,12 +186,23 @@ class Protection:
         if self.tripped_at is None:
             self.tripped_at, self.reason = t, reason
 
+    def slack_below(self, tracking: tuple[str, float] | None) -> float:
+        """The filtered tension (N) below which the tether counts as slack."""
+        predicted = None
+        if tracking is not None and self.prediction is not None:
+            predicted = self.prediction.tension(*tracking)
+        margin = SLACK_SIGMAS * self.filtered_noise
+        return min(margin, (predicted or 0.0) / TENSION_TRIP_MARGIN - margin)
+
     def violation(self, s: SlingState, tracking: tuple[str, float] | None) -> str | None:
         e, f = self.envelope, self.filtered
         if f is not None and f >= e.tension_trip:
             return f"tension {f:.6g} N >= trip {e.tension_trip:.6g} N"
-        if f is not None and f < 0.0:
-            return f"slack tether: tension {f:.6g} N < 0"
+        slack = self.slack_below(tracking)
+        if f is not None and f < slack:
+            return f"slack tether: tension {f:.6g} N < {slack:.6g} N" + (
+                f" (the load cell's noise: {self.filtered_noise:.3g} N sd filtered)"
+                if self.filtered_noise else "")
         if s.theta_dot > e.max_hub_rate:
             return f"hub rate {s.theta_dot:.6g} rad/s > max_hub_rate {e.max_hub_rate:.6g} rad/s"
         if s.theta_dot < e.min_hub_rate:

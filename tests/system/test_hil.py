@@ -41,10 +41,12 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def rig_file(tmp_path: Path, backend: str = "cia402") -> Path:
-    """The shipped rig on a port of the test's own (beside its EDS)."""
+def rig_file(tmp_path: Path, backend: str = "cia402", **emulation) -> Path:
+    """The shipped rig on a port of the test's own (beside its EDS), with these
+    emulated imperfections changed."""
     rig = RIGS[backend]
     data = yaml.safe_load(rig.read_text())
+    data["emulation"].update(emulation)
     if data.get("bus", {}).get("interface") == "remote":
         data["bus"]["channel"] = f"ws://127.0.0.1:{free_port()}/"
     if "eds" in data:
@@ -76,8 +78,9 @@ def wait_for_deployment(runs: Path, run: subprocess.Popen, timeout: float = 60.0
     pytest.fail(f"the winch did not pay out 0.1 m within {timeout:g} s")
 
 
-def hil(tmp_path: Path, backend: str, *args: str) -> list[str]:
-    return sling_command("lab_ideal", "--mode", "hil", "--rig", str(rig_file(tmp_path, backend)),
+def hil(tmp_path: Path, backend: str, *args: str, **emulation) -> list[str]:
+    return sling_command("lab_ideal", "--mode", "hil",
+                         "--rig", str(rig_file(tmp_path, backend, **emulation)),
                          "--domain", str(explicit_domain()), "--runs-dir", str(tmp_path / "runs"),
                          "--timeout", "120", *args)
 
@@ -131,6 +134,36 @@ def test_the_lab_mission_through_the_stack_ends_honestly_and_leaves_the_rig_stop
     for axis in ("hub", "winch"):
         assert last[f"{axis}_state"] in DISABLED[backend]
     assert last.get("winch_braked", True)
+
+
+@pytest.mark.parametrize("declared", [False, True])
+def test_a_noisy_load_cell_is_taken_for_a_slack_tether_only_where_it_can_tell(
+        tmp_path, declared):
+    """The rig's load cell with 1 % of the nominal tension as rms noise (0.0198 N)
+    against the 1.8 mN the tether pulls as the deployment starts. Undeclared, the
+    supervisor takes that noise for a slack tether and trips at the start, and the rig
+    holds; declared (--load-cell-noise), no slack trip, and the mission runs to its end."""
+    sd = 0.01 * closed_loop("lab_ideal").summary["nominal_tension_N"]
+    args = ("--load-cell-noise", f"{sd:.6g}") if declared else ()
+    out = subprocess.run(hil(tmp_path, "cia402", *args, load_cell_noise=sd),
+                         capture_output=True, text=True, timeout=240)
+    result = json.loads(out.stdout)
+    why = (result.get("error"), result.get("violations"), out.stderr[-2000:])
+    assert OUTCOME_CODES.get(result.get("outcome")) == out.returncode, why
+    slack = [v for v in result["violations"] if v.startswith("slack tether")]
+    last = emulator_states(Path(result["run_dir"]))[-1]
+    if declared:
+        assert not slack, why
+        # complete, unless a starved host spoilt the run (as the test above accepts)
+        assert result["outcome"] == "complete" or starved(result), why
+        if result["outcome"] == "complete":
+            assert last["length"] == pytest.approx(1.0, abs=1e-6)
+    else:
+        assert result["outcome"] == "tripped" and slack, why
+        assert last["length"] < 0.5  # held early in the deployment
+    assert_clean_exits(result)
+    assert last["length_rate"] == 0.0 and last["torque"] == 0.0
+    assert all(last[f"{axis}_state"] in DISABLED["cia402"] for axis in ("hub", "winch"))
 
 
 @pytest.mark.parametrize("backend, sig", [  # a dead driver, a frozen one, one stopped

@@ -11,8 +11,8 @@ from sling_ros.core.dynamics import SlingState
 from sling_ros.core.phases import PhaseSequence, prepare
 from sling_ros.core.plant import Plant, state_after
 from sling_ros.core.simulate import Disturbance, simulate
-from sling_ros.core.safety import (CommandTiming, Envelope, LatencyHistogram, Prediction,
-                                   Protection, outcome)
+from sling_ros.core.safety import (SLACK_SIGMAS, CommandTiming, Envelope, LatencyHistogram,
+                                   Prediction, Protection, outcome)
 from tests.conftest import SHIPPED, closed_loop, mission
 
 STATE = SlingState(0.0, 3.0, 1.0, 0.0, 0.5, 0.0)  # theta, rate, phi, phi_dot, length, rate
@@ -198,3 +198,55 @@ def test_the_safe_hold_holds_a_light_hub_when_commands_act_sooner_or_later_than_
         in_flight.append(last)
         plant.step(dt, *in_flight.popleft())
     assert max(errors) < 0.02 and errors[-1] < 0.01
+
+
+def _judged(name: str, tension, **given) -> Protection:
+    """The protection, phases tracked as the supervisor tracks them, over a mission's
+    own offline run read with `tension(t, true tension)` for the load cell."""
+    run, setup = closed_loop(name), prepare(mission(name))
+    p = Prediction(setup)
+    prot, tracker, s = Protection(Envelope.around(p, **given), p), PhaseSequence(setup), run.series
+    for k in range(len(s["t"])):
+        state = SlingState(*(s[c][k] for c in ("theta", "theta_dot", "phi", "phi_dot", "length",
+                                              "length_rate")))
+        ph, tau = tracker.update(s["t"][k], state)
+        if prot.update(s["t"][k], state, tension(k, s["t"][k], s["tension"][k]), (ph.name, tau)):
+            break
+    return prot
+
+
+@pytest.mark.parametrize("filter_periods", [0, 5])
+def test_a_noisy_load_cell_declared_is_judged_slack_only_where_it_can_tell(filter_periods):
+    """The Fig. 2 tether pulls 1.25 N at its deployment's start, under a load cell's
+    noise of 1 % of the nominal 51 kN: that reading cannot tell taut from slack.
+    Undeclared, the noise trips as slack there; declared, the whole taut run passes,
+    and a tether that goes slack halfway (the cell then reads its noise alone) trips
+    as slack at once."""
+    ms, deployment = mission("paper_fig2"), closed_loop("paper_fig2").summary["phases"][1]
+    sd = 0.01 * prepare(ms).plan.nominal_tension
+    noise = np.random.default_rng(7).normal(0.0, sd, 20_000)
+    tc = dict(tension_filter_time=filter_periods * ms.control_period)
+    undeclared = _judged("paper_fig2", lambda k, t, f: f + noise[k], **tc)
+    assert undeclared.reason.startswith("slack tether") and undeclared.tripped_at < 10.0
+    declared = _judged("paper_fig2", lambda k, t, f: f + noise[k], load_cell_noise=sd, **tc)
+    assert declared.tripped_at is None, declared.reason
+    if filter_periods:  # the filtered noise's sd: from sd at the first sample to its steady value
+        a = 1.0 - math.exp(-1.0 / filter_periods)
+        assert declared.filtered_noise == pytest.approx(sd * math.sqrt(a / (2.0 - a)), rel=1e-9)
+    assert deployment["name"] == "deployment"
+    half = deployment["start_s"] + 0.5 * deployment["duration_s"]
+    cut = _judged("paper_fig2", lambda k, t, f: noise[k] + (f if t < half else 0.0),
+                  load_cell_noise=sd, **tc)
+    assert cut.reason.startswith("slack tether"), cut.reason
+    # at once, or as soon as the filter has let the tension (below nominal) decay to
+    # the slack threshold, k sd of the filtered noise
+    decay = tc["tension_filter_time"] * math.log(
+        prepare(ms).plan.nominal_tension / (SLACK_SIGMAS * cut.filtered_noise))
+    assert half <= cut.tripped_at <= half + decay + ms.control_period
+
+
+def test_a_noise_free_load_cell_is_slack_below_zero_alone():
+    prot, p = protection()
+    assert prot.slack_below(None) == 0.0 == prot.slack_below(("deployment", 1.0))
+    assert p.tension("deployment", 1.0) > 0.0 and p.tension("aborted", 1.0) is None
+
