@@ -4,7 +4,8 @@ controller's); holds the measured state in the safety envelope (core.safety:
 tension, slack, hub rate and reversal, tether angle, tracking of the offline
 prediction; limits from that prediction unless given) with a latched trip that
 holds or aborts until reset; times the loop (state->command latency, deadline
-misses, a silent controller trips, a silent plant fails the mission); trips on a
+misses, a silent controller trips, a silent plant fails the mission; its own
+stall, seen in its own timer, is not blamed on them, and a long one trips); trips on a
 foreign publisher of the state or command stream or of its mode (ros.guard); publishes
 /sling/telemetry for every state it takes (power, energies, nominal values,
 tracking errors, latency: core.supervision.TELEMETRY), /diagnostics (OK / WARN /
@@ -30,14 +31,15 @@ from std_srvs.srv import Trigger
 
 from sling_ros.core.errors import SlingError
 from sling_ros.core.phases import PhaseSequence, Resolution, prepare
-from sling_ros.core.safety import (LIMITS, CommandTiming, Envelope, Prediction, Protection,
-                                   outcome)
+from sling_ros.core.safety import (LIMITS, CommandTiming, Envelope, OwnStall, Prediction,
+                                   Protection, outcome)
 from sling_ros.core.summary import jsonable
 from sling_ros.core.supervision import MeasuredRun, MissionStart, telemetry
 from sling_ros.core.vocabulary import (ABORTED, COMPLETE, DRIVERS, LOCKSTEP, MODE_ABORT,
                                        MODE_HOLD, MODE_RUN, OUTCOME_TRIPPED, PROTECTION_TRIP,
                                        PROTECTION_WARN, WAITING)
-from sling_ros.nodes import CONTROLLER, DRIVE, MODE_REPEAT, SIM, SUPERVISOR, command_timeout
+from sling_ros.nodes import (CONTROLLER, DRIVE, MODE_REPEAT, SIM, SUPERVISOR, SUPERVISOR_TIMEOUT,
+                             command_timeout)
 from sling_ros.ros import convert, names, qos
 from sling_ros.ros.guard import PublisherGuard
 from sling_ros.ros.params import declare_checked, declare_mission
@@ -72,6 +74,9 @@ class SupervisorNode(Node):
         timeout = ((opts["command_timeout"] or opts["stale_timeout"]) if lockstep
                    else command_timeout(opts["command_timeout"], wall_period))
         self.timing = CommandTiming(deadline, timeout)
+        # beyond the loop's timeout (and two of its mode's repeats) this node did not
+        # run; beyond the controller's supervisor_timeout the controller held without it
+        self.own_stall = OwnStall(max(timeout, 2 * MODE_REPEAT))
         self.measured = MeasuredRun(self.setup, keep_all=False)  # constant memory
         self.controller_phase = WAITING
         self.disagree_since: float | None = None
@@ -104,8 +109,7 @@ class SupervisorNode(Node):
             self.create_subscription(JointState, names.STATE, self.on_state,
                                      qos.stream(opts["mode"])))
         self.hot_path = (*self.streams, self.create_timer(
-            MODE_REPEAT, lambda: self.mode_pub.publish(String(data=self.mode)),
-            clock=Clock(clock_type=ClockType.STEADY_TIME)))
+            MODE_REPEAT, self.repeat_mode, clock=Clock(clock_type=ClockType.STEADY_TIME)))
         # who publishes the loop's streams (ros.guard): a foreign publisher trips
         # and of its own mode, which the controller obeys
         self.stream_guards = (PublisherGuard(self, names.STATE,
@@ -276,12 +280,35 @@ class SupervisorNode(Node):
                 self.trip(f"drives: {error}")
                 return
 
+    def repeat_mode(self) -> None:
+        self.check_own_stall(time.monotonic())
+        self.mode_pub.publish(String(data=self.mode))
+
+    def check_own_stall(self, wall: float) -> None:
+        """This node did not run for a while (stopped, starved): the states it could
+        not take and the commands it could not read in that time count from now,
+        not against the controller or the plant. A stall beyond the controller's
+        supervisor_timeout left the sling unwatched long enough for the controller to
+        hold it alone: that trips, named as what it is."""
+        gap = self.own_stall.beat(wall)
+        if not gap:
+            return
+        self.timing.excuse(wall)
+        if self.last_new_state_wall is not None:
+            self.last_new_state_wall = max(self.last_new_state_wall, wall)
+        self.event(f"supervisor stalled: it did not run for {gap:.3g} s")
+        if (gap > SUPERVISOR_TIMEOUT.default and self.start.started and not self.summary_sent
+                and self.protection.tripped_at is None):
+            self.trip(f"supervisor stalled: it did not run for {gap:.3g} s, the sling unwatched")
+
     def check_liveness(self, wall: float) -> None:
         """A silent controller trips; a plant without a new state is lost (in
         lockstep, only while the controller answers: the plant waits for it). A
         plant that stops between sending a state to the supervisor and to the
         controller leaves that state unanswered: the trip's hold then waits on a
-        plant that is gone, which is lost all the same."""
+        plant that is gone, which is lost all the same. Not for this node's own
+        stall (check_own_stall)."""
+        self.check_own_stall(wall)
         if self.summary_sent or not self.start.started:
             return
         silent = self.timing.silent_for(wall)

@@ -305,6 +305,12 @@ class CommandTiming:
             self.misses += latency > self.deadline
         return latency
 
+    def excuse(self, wall: float) -> None:
+        """The observer itself did not run until `wall` (OwnStall): its pending states
+        count as arrived then, so its own gap is not taken for a silent controller."""
+        self._pending = deque(((stamp, max(arrived, wall)) for stamp, arrived in self._pending),
+                              maxlen=self._pending.maxlen)
+
     def silent_for(self, wall: float) -> float:
         """How long (s) the oldest unanswered state has waited (0 if none)."""
         return wall - self._pending[0][1] if self._pending else 0.0
@@ -324,6 +330,23 @@ class CommandTiming:
                 "command_deadline_ms": 1e3 * self.deadline,
                 "latency_p50_ms": 1e3 * h.percentile(50), "latency_p99_ms": 1e3 * h.percentile(99),
                 "latency_max_ms": 1e3 * h.max}
+
+
+class OwnStall:
+    """Gaps in a node's own activity (its timer ticks and callbacks, wall s). Beyond
+    `limit` the node itself did not run (stopped, starved), and what it missed of the
+    others meanwhile says nothing about them."""
+
+    def __init__(self, limit: float):
+        self.limit = limit
+        self._last: float | None = None
+
+    def beat(self, wall: float) -> float:
+        """The node runs at `wall`: the gap (s) since it last did if beyond the limit,
+        else 0."""
+        gap = 0.0 if self._last is None else wall - self._last
+        self._last = wall if self._last is None else max(self._last, wall)
+        return gap if gap > self.limit else 0.0
 
 
 def outcome(ended: bool, tripped: bool, aborted: bool, lost: bool,

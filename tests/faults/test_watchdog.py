@@ -122,10 +122,9 @@ def test_a_stalled_simulator_is_not_a_silent_controller():
 def test_a_frozen_supervisor_leaves_the_sling_held_by_the_controller():
     """Stopped, the supervisor could trip nothing: the controller, its mode unheard for
     supervisor_timeout (0.5 s), holds the sling, as the plant's own states show while
-    it is stopped. Running again, it finds a gap of seconds in its account, which it
-    cannot tell from a silent controller or plant: a trip or a lost plant, and the
-    sling stays held (a mission it finds complete must be at its end state); every
-    process exits by itself."""
+    it is stopped. Running again, it sees the gap in its own timer: it blames neither
+    the controller nor the plant for what it missed, and trips as stalled itself; the
+    sling stays held, and every process exits by itself."""
     ms = mission("lab_ideal")
     specs = (SIM, CONTROLLER, SUPERVISOR)
     timeout = SUPERVISOR_TIMEOUT.default
@@ -147,10 +146,8 @@ def test_a_frozen_supervisor_leaves_the_sling_held_by_the_controller():
         after = [s for wall, s in states if wall > ended + 0.5]
         assert len(after) > 50, "the simulator did not go on publishing"
         summary = watcher.summary
-        if summary["outcome"] == "complete":
-            assert after[-1].state.length == pytest.approx(ms.final_length, abs=1e-3)
-        else:  # back, it blamed the gap it saw on the controller or the plant: held
-            assert summary["outcome"] in ("tripped", "aborted", "failed"), summary["outcome"]
-            assert summary["violations"] or summary["lost"], summary
-            assert_held(after, rel=0.012)
+        assert summary["outcome"] == "tripped" and not summary["lost"], summary
+        assert summary["violations"][0].startswith("supervisor stalled: it did not run for "), \
+            summary["violations"]
+        assert_held(after, rel=0.012)
     assert graph.codes == {spec.executable: 0 for spec in specs}, graph.codes

@@ -12,7 +12,7 @@ from sling_ros.core.phases import PhaseSequence, prepare
 from sling_ros.core.plant import Plant, state_after
 from sling_ros.core.simulate import Disturbance, simulate
 from sling_ros.core.safety import (SLACK_SIGMAS, CommandTiming, Envelope, LatencyHistogram,
-                                   Prediction, Protection, outcome)
+                                   OwnStall, Prediction, Protection, outcome)
 from tests.conftest import SHIPPED, closed_loop, mission
 
 STATE = SlingState(0.0, 3.0, 1.0, 0.0, 0.5, 0.0)  # theta, rate, phi, phi_dot, length, rate
@@ -250,3 +250,15 @@ def test_a_noise_free_load_cell_is_slack_below_zero_alone():
     assert prot.slack_below(None) == 0.0 == prot.slack_below(("deployment", 1.0))
     assert p.tension("deployment", 1.0) > 0.0 and p.tension("aborted", 1.0) is None
 
+
+def test_an_observer_s_own_stall_is_not_taken_for_a_silent_controller():
+    """A state pending when the observer stopped for 2 s: its own gap, seen in its
+    beats, excuses the controller, which then has its full timeout again."""
+    stall, timing = OwnStall(limit=0.1), CommandTiming(timeout=0.030)
+    assert stall.beat(0.0) == 0.0 and stall.beat(0.05) == 0.0 and stall.beat(0.04) == 0.0
+    timing.state(0, 0.051)
+    assert stall.beat(2.06) == pytest.approx(2.01)  # back: the gap since its last beat
+    assert stall.beat(2.07) == 0.0  # once
+    timing.excuse(2.06)
+    assert not timing.silent(2.08) and timing.silent(2.095)  # a timeout from its return
+    assert timing.command(0, 2.07) == pytest.approx(0.01)
