@@ -593,8 +593,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def json_only_stdout() -> None:
+    """--json: stdout carries the one JSON object and nothing else. The middleware
+    writes to the process's file descriptor 1 (Fast DDS logs there, from its own
+    thread, when a profiles file cannot be read or a shared-memory port is locked),
+    and so would a child that inherits it: for the rest of this process descriptor 1
+    is stderr, and sys.stdout writes to the real stdout alone."""
+    sys.stdout.flush()
+    real = os.dup(1)
+    os.dup2(2, 1)
+    sys.stdout = open(real, "w", buffering=1, encoding="utf-8")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "json", False):
+        json_only_stdout()
     try:
         return args.func(args)
     except SlingError as exc:

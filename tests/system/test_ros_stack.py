@@ -5,6 +5,7 @@ and by the subprocess timeout here."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -19,7 +20,7 @@ from sling_ros.nodes import CONTROLLER, RECORDER, SUPERVISOR
 from tests.conftest import closed_loop, mission
 from tests.ros.test_nodes import read_bag
 from tests.processes import (Probe, assert_clean_exits, assert_held, drivers, explicit_domain,
-                             sling_run)
+                             sling_command, sling_run)
 from tests.rosbag2_format import check_bag
 
 
@@ -282,3 +283,15 @@ def test_a_node_that_ignores_sigint_is_killed_after_printing_its_stacks(tmp_path
     assert run.DUMP_STACKS == signal.SIGUSR1
     assert run.stop_nodes([("hung", proc)]) == {"hung": -signal.SIGKILL}
     assert "in stuck_in_publish" in log.read_text()
+
+
+def test_run_json_is_the_one_object_on_stdout_whatever_the_middleware_logs(tmp_path):
+    """Fast DDS logs to the process's stdout: here it cannot read the profiles file a
+    user's environment names (a stale shared-memory lock does the same). `sling run
+    --json` still prints its one JSON object there, and the log goes to stderr."""
+    env = {**os.environ, "FASTRTPS_DEFAULT_PROFILES_FILE": str(tmp_path / "missing.xml")}
+    out = subprocess.run(sling_command("lab_ideal", "--timeout", "90"), env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert "XMLPARSER" in out.stderr, out.stderr[-2000:]
+    result = json.loads(out.stdout)
+    assert result["outcome"] == "complete" and out.returncode == 0, result
