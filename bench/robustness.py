@@ -87,8 +87,8 @@ def one(job: tuple[dict, float, float, Envelope, Prediction, int]) -> dict:
     run = simulate(setup, extend=EXTEND, disturbance=Disturbance(mass_error, inertia_error, DELAY))
     sm, s = run.summary, run.series
     end = sm["mission_time_s"]
-    period = 2.0 * math.pi / (ms.final_rate * math.sqrt(ms.hub_radius / ms.final_length))
-    later = s["t"] >= end + period if math.isfinite(end) else np.zeros(len(s["t"]), bool)
+    later = (s["t"] >= end + ms.libration_period if math.isfinite(end)
+             else np.zeros(len(s["t"]), bool))
     ok = sm["completed"] and bool(later.any())
     peak = sm["peak_tension_N"] / sm["nominal_tension_N"] if ok else math.inf
     deployment = next((ph for ph in sm["phases"] if ph["name"] == "deployment"), None)

@@ -132,6 +132,11 @@ class Mission:
     def has_final_spin(self) -> bool:
         return self.deploy_end_rate < self.final_rate
 
+    @property
+    def libration_period(self) -> float:
+        """The free tether's libration period (s) at the final state, 2 pi / (w_f sqrt(r / L_f))."""
+        return 2.0 * math.pi / (self.final_rate * math.sqrt(self.hub_radius / self.final_length))
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 

@@ -133,9 +133,8 @@ def planned(base: Mapping[str, Any], changes: Mapping[str, Any]) -> float | None
 
 
 def libration_period(base: Mapping[str, Any]) -> float:
-    """The tether's libration period (s) at the final state, 2 pi / (w_f sqrt(r / L_f))."""
-    ms = mission_from_dict(base)
-    return 2.0 * math.pi / (ms.final_rate * math.sqrt(ms.hub_radius / ms.final_length))
+    """The tether's libration period (s) at the final state (Mission.libration_period)."""
+    return mission_from_dict(base).libration_period
 
 
 def energy_bound(base: Mapping[str, Any]) -> float:

@@ -25,11 +25,6 @@ def deployment_end(run) -> float:
     return dep["start_s"] + dep["duration_s"]
 
 
-def libration_period(ms) -> float:
-    """The free tether's libration period at the final state, 2 pi / (w sqrt(r / L_f))."""
-    return 2.0 * math.pi / (ms.final_rate * math.sqrt(ms.hub_radius / ms.final_length))
-
-
 def residual_libration(run, after: float) -> float:
     """The largest tether angle (rad) from `after` s past the deployment to the run's end."""
     s = run.series
@@ -42,7 +37,7 @@ def test_fig2_meets_the_goals():
     assert sm["completed"] and sm["deploy_law"] == "damped"
     assert sm["run_end_s"] == pytest.approx(deployment_end(run) + EXTEND)
     assert sm["peak_tension_N"] <= 1.05 * sm["nominal_tension_N"]
-    assert residual_libration(run, libration_period(run.mission)) <= math.radians(0.5)
+    assert residual_libration(run, run.mission.libration_period) <= math.radians(0.5)
     assert deployment_end(run) <= FIG4_DEPLOYMENT
     assert sm["final_length_m"] == pytest.approx(20000.0)
     dep = run.series["t"] <= deployment_end(run)
@@ -113,7 +108,7 @@ def test_a_disturbed_start_still_ends_without_libration(phi_error, phi_dot):
     run = simulate(dataclasses.replace(setup, initial=ic._replace(state=state)), extend=EXTEND)
     assert run.summary["completed"]
     assert run.summary["peak_tension_N"] <= 1.05 * run.summary["nominal_tension_N"]
-    assert residual_libration(run, libration_period(run.mission)) <= math.radians(0.5)
+    assert residual_libration(run, run.mission.libration_period) <= math.radians(0.5)
 
 
 def test_sampled_law_converges_to_the_continuous_reference():
