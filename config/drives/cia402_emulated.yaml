@@ -43,6 +43,7 @@ tension:                            # the load cell on the winch drive's analog 
   drive: winch
   newtons_per_count: 1.0e-5
   sample_rate: 80.0                 # Hz: an HX711-class cell, slower than the 100 Hz loop
+  noise: 0.0003                     # N rms of one sample: the emulated cell's, below
 emulation:
   load_cell_noise: 0.0003           # N rms (1/4000 of a 5 N cell peak to peak, about)
   load_cell_bias: 0.0

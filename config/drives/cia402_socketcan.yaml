@@ -47,4 +47,5 @@ tension:                            # a bridge amplifier into the winch drive's 
   drive: winch
   newtons_per_count: 1.0e-5         # from the cell's calibration
   sample_rate: 1000.0
+  noise: 0.0                        # N rms of one sample: YOUR cell's, measured at rest
   object: 0x2110                    # YOUR drive's analog input object

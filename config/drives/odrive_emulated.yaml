@@ -45,6 +45,7 @@ tension:                            # an HX711-class cell on a microcontroller w
   can_id: 0x300                     # INT32 counts, little-endian, each sample
   newtons_per_count: 1.0e-5
   sample_rate: 80.0                 # Hz: slower than the 100 Hz loop
+  noise: 0.0003                     # N rms of one sample: the emulated cell's, below
 odrive:                             # from flat_endpoints.json of firmware 0.6.10 (hw 6.2.0)
   firmware: 0.6.10
   enable_watchdog: 201              # axis0.config.enable_watchdog

@@ -45,6 +45,7 @@ tension:
   can_id: 0x300                     # your load cell's frames: INT32 counts, little-endian
   newtons_per_count: 1.0e-5         # from a calibration with known weights
   sample_rate: 80.0                 # Hz: the ADC's own rate
+  noise: 0.0                        # N rms of one sample: YOUR cell's, measured at rest
 odrive:                             # FROM flat_endpoints.json OF YOUR EXACT FIRMWARE RELEASE
   firmware: 0.6.10                  # as Get_Version reports it: the driver refuses another
   enable_watchdog: 201              # axis0.config.enable_watchdog

@@ -29,6 +29,7 @@ tether_angle:
 tension:
   drive: node                       # the WrenchStamped of the load cell
   sample_rate: 80.0
+  noise: 0.0003                     # N rms of one sample: the emulated cell's, below
 ros2_control:
   joint_states_topic: /joint_states
   broadcaster: joint_state_broadcaster

@@ -28,6 +28,7 @@ tether_angle:
 tension:
   drive: node
   sample_rate: 80.0
+  noise: 0.0                        # N rms of one sample: YOUR cell's, measured at rest
 ros2_control:
   joint_states_topic: /joint_states
   broadcaster: joint_state_broadcaster

@@ -121,6 +121,9 @@ TENSION = (
           "holds each sample 12.5 ms", default=1000.0, **FINITE),
     Param("object", "", "object index of the load-cell input (INT32, counts)",
           default=0x2110, kind=int, low=0x2000, high=0x5FFF, low_open=False),
+    Param("noise", "N", "the cell's rms noise of one sample, as measured on the rig: the "
+          "supervisor judges a slack tether against it (its load_cell_noise, unless given)",
+          default=0.0, low=0.0, low_open=False, high=float("inf"), high_open=True),
 )
 
 EMULATION = (

@@ -227,13 +227,15 @@ def _check_recording(bag: Path, result: dict, code: int) -> int:
 
 
 def _node_options(opts: RunOptions) -> dict:
-    """The nodes' options; in hil mode the measured state's resolution from the rig
-    file unless given (core.phases.Resolution)."""
+    """The nodes' options; in hil mode, unless given, the measured state's resolution
+    (core.phases.Resolution) and the load cell's noise from the rig file."""
     options = dict(opts.node_options or {})
     if opts.mode == HIL:
-        scale = Scaling(load_rig(opts.rig))
+        rig = load_rig(opts.rig)
+        scale = Scaling(rig)
         for key, value in (("length_resolution", scale.m_per_winch_count),
-                           ("rate_resolution", scale.rad_per_hub_count)):
+                           ("rate_resolution", scale.rad_per_hub_count),
+                           ("load_cell_noise", rig.tension["noise"])):
             if options.get(key) is None:
                 options[key] = value
     return options

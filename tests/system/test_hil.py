@@ -41,12 +41,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def rig_file(tmp_path: Path, backend: str = "cia402", **emulation) -> Path:
-    """The shipped rig on a port of the test's own (beside its EDS), with these
-    emulated imperfections changed."""
+def rig_file(tmp_path: Path, backend: str = "cia402", **sections: dict) -> Path:
+    """The shipped rig on a port of the test's own (beside its EDS), these sections'
+    keys changed."""
     rig = RIGS[backend]
     data = yaml.safe_load(rig.read_text())
-    data["emulation"].update(emulation)
+    for section, keys in sections.items():
+        data[section].update(keys)
     if data.get("bus", {}).get("interface") == "remote":
         data["bus"]["channel"] = f"ws://127.0.0.1:{free_port()}/"
     if "eds" in data:
@@ -78,9 +79,9 @@ def wait_for_deployment(runs: Path, run: subprocess.Popen, timeout: float = 60.0
     pytest.fail(f"the winch did not pay out 0.1 m within {timeout:g} s")
 
 
-def hil(tmp_path: Path, backend: str, *args: str, **emulation) -> list[str]:
+def hil(tmp_path: Path, backend: str, *args: str, **sections: dict) -> list[str]:
     return sling_command("lab_ideal", "--mode", "hil",
-                         "--rig", str(rig_file(tmp_path, backend, **emulation)),
+                         "--rig", str(rig_file(tmp_path, backend, **sections)),
                          "--domain", str(explicit_domain()), "--runs-dir", str(tmp_path / "runs"),
                          "--timeout", "120", *args)
 
@@ -142,10 +143,11 @@ def test_a_noisy_load_cell_is_taken_for_a_slack_tether_only_where_it_can_tell(
     """The rig's load cell with 1 % of the nominal tension as rms noise (0.0198 N)
     against the 1.8 mN the tether pulls as the deployment starts. Undeclared, the
     supervisor takes that noise for a slack tether and trips at the start, and the rig
-    holds; declared (--load-cell-noise), no slack trip, and the mission runs to its end."""
+    holds; declared in the rig file (tension.noise, which sling run passes on as the
+    supervisor's load_cell_noise), no slack trip, and the mission runs to its end."""
     sd = 0.01 * closed_loop("lab_ideal").summary["nominal_tension_N"]
-    args = ("--load-cell-noise", f"{sd:.6g}") if declared else ()
-    out = subprocess.run(hil(tmp_path, "cia402", *args, load_cell_noise=sd),
+    out = subprocess.run(hil(tmp_path, "cia402", emulation={"load_cell_noise": sd},
+                             tension={"noise": sd if declared else 0.0}),
                          capture_output=True, text=True, timeout=240)
     result = json.loads(out.stdout)
     why = (result.get("error"), result.get("violations"), out.stderr[-2000:])
