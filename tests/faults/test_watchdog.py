@@ -146,8 +146,17 @@ def test_a_frozen_supervisor_leaves_the_sling_held_by_the_controller():
         after = [s for wall, s in states if wall > ended + 0.5]
         assert len(after) > 50, "the simulator did not go on publishing"
         summary = watcher.summary
-        assert summary["outcome"] == "tripped" and not summary["lost"], summary
+        said = {k: summary.get(k) for k in ("outcome", "lost", "violations", "events")}
         assert summary["violations"][0].startswith("supervisor stalled: it did not run for "), \
-            summary["violations"]
+            said
+        # Fast DDS can drop its shared-memory path to a reader stopped beyond its 1 s
+        # health check (msg_docs/interfaces.md, Recording; seen here under two busy
+        # loops): the supervisor then hears no more states, though the simulator goes
+        # on publishing them (`after`), and fails the mission, after its stall's trip
+        if summary["lost"]:
+            assert summary["outcome"] == "failed", said
+            assert summary["lost"].startswith("plant silent: no new state for "), said
+        else:
+            assert summary["outcome"] == "tripped", said
         assert_held(after, rel=0.012)
     assert graph.codes == {spec.executable: 0 for spec in specs}, graph.codes
