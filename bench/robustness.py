@@ -45,10 +45,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sling_ros.core.config import load_mission  # noqa: E402
-from sling_ros.core.dynamics import SlingState  # noqa: E402
 from sling_ros.core.phases import MissionSetup, PhaseSequence, prepare  # noqa: E402
 from sling_ros.core.safety import Envelope, Prediction, Protection  # noqa: E402
-from sling_ros.core.simulate import Disturbance, simulate  # noqa: E402
+from sling_ros.core.simulate import Disturbance, simulate, state_at  # noqa: E402
 from sling_ros.core.study import failure  # noqa: E402
 
 MISSION = ROOT / "config" / "paper_fig2.yaml"
@@ -62,7 +61,6 @@ GOAL = 1.10  # the damped law's 95th-percentile peak tension / nominal
 NOISE = 0.01  # the load cell's white noise, a fraction of the nominal tension (sd)
 FILTER_PERIODS = 5  # the supervisor's tension filter time in the last column (periods)
 SUPERVISORS = ("clean", "noisy", "declared", "filtered")  # the cell's reading, noise, filter
-STATE = ("theta", "theta_dot", "phi", "phi_dot", "length", "length_rate")
 
 
 def supervised(envelope: Envelope, p: Prediction, setup: MissionSetup, s: dict,
@@ -71,7 +69,7 @@ def supervised(envelope: Envelope, p: Prediction, setup: MissionSetup, s: dict,
     over a run's states with this load-cell reading."""
     protection, tracker, warned = Protection(envelope, p), PhaseSequence(setup), False
     for k in range(len(s["t"])):
-        t, state = float(s["t"][k]), SlingState(*(float(s[c][k]) for c in STATE))
+        t, state = float(s["t"][k]), state_at(s, k)
         ph, tau = tracker.update(t, state)
         if protection.update(t, state, float(tension[k]), (ph.name, tau)):
             break

@@ -40,6 +40,11 @@ UNITS = dict(zip(COLUMNS, ("s", "rad", "rad/s", "rad", "rad/s", "m", "m/s", "N",
 Progress = Callable[[float, str], None]  # (sim time s, phase name)
 
 
+def state_at(series: dict[str, np.ndarray], k: int) -> SlingState:
+    """The state of a run's sample `k` (its series' state columns)."""
+    return SlingState(*(float(series[c][k]) for c in SlingState._fields))
+
+
 @dataclass(frozen=True)
 class Disturbance:
     """What the controller does not know of the sling it runs: the plant's payload mass

@@ -10,7 +10,7 @@ from sling_ros.core.controller import SafeHold
 from sling_ros.core.dynamics import SlingState
 from sling_ros.core.phases import PhaseSequence, prepare
 from sling_ros.core.plant import Plant, state_after
-from sling_ros.core.simulate import Disturbance, simulate
+from sling_ros.core.simulate import Disturbance, simulate, state_at
 from sling_ros.core.safety import (SLACK_SIGMAS, CommandTiming, Envelope, LatencyHistogram,
                                    OwnStall, Prediction, Protection, outcome)
 from tests.conftest import SHIPPED, closed_loop, mission
@@ -37,25 +37,15 @@ def test_the_envelope_of_a_rig_with_a_declared_delay_holds_its_run():
     prot = Protection(Envelope.around(p))
     s = rig.series
     for k in range(len(s["t"])):
-        state = SlingState(*(s[c][k] for c in ("theta", "theta_dot", "phi", "phi_dot", "length",
-                                              "length_rate")))
-        assert prot.update(s["t"][k], state, s["tension"][k]) is None, k
+        assert prot.update(s["t"][k], state_at(s, k), s["tension"][k]) is None, k
 
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_the_default_envelope_holds_each_mission_s_own_offline_run(name):
     """Limits derived from the prediction must not trip on the run they predict,
     tracking included: a false trip would stop every lockstep mission."""
-    run = closed_loop(name)
-    setup = prepare(mission(name))
-    prot = Protection(Envelope.around(Prediction(setup)), Prediction(setup))
-    tracker = PhaseSequence(setup)
-    s = run.series
-    for k in range(len(s["t"])):
-        state = SlingState(*(s[c][k] for c in ("theta", "theta_dot", "phi", "phi_dot", "length",
-                                              "length_rate")))
-        ph, tau = tracker.update(s["t"][k], state)
-        assert prot.update(s["t"][k], state, s["tension"][k], (ph.name, tau)) is None, k
+    prot = _judged(name, lambda k, t, f: f)
+    assert prot.tripped_at is None, (prot.tripped_at, prot.reason)
     assert prot.level == "ok"
 
 
@@ -184,7 +174,7 @@ def test_the_safe_hold_holds_a_light_hub_when_commands_act_sooner_or_later_than_
     setup = prepare(mission("lab_ideal"))
     run = closed_loop("lab_ideal")
     k = int(np.searchsorted(run.series["t"], 6.0))  # mid-deployment
-    start = SlingState(*(run.series[c][k] for c in SlingState._fields))
+    start = state_at(run.series, k)
     plant, hold, dt = Plant(setup.params, start), SafeHold(setup), setup.mission.control_period
     last = hold.command(start)
     in_flight = deque([last] * delay)
@@ -207,8 +197,7 @@ def _judged(name: str, tension, **given) -> Protection:
     p = Prediction(setup)
     prot, tracker, s = Protection(Envelope.around(p, **given), p), PhaseSequence(setup), run.series
     for k in range(len(s["t"])):
-        state = SlingState(*(s[c][k] for c in ("theta", "theta_dot", "phi", "phi_dot", "length",
-                                              "length_rate")))
+        state = state_at(s, k)
         ph, tau = tracker.update(s["t"][k], state)
         if prot.update(s["t"][k], state, tension(k, s["t"][k], s["tension"][k]), (ph.name, tau)):
             break

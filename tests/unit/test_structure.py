@@ -15,6 +15,7 @@ import yaml
 from sling_ros.core.config import SCHEMA
 from sling_ros.core.dynamics import SlingState
 from sling_ros.core.phases import End, PhaseSequence, prepare
+from sling_ros.core.simulate import state_at
 from sling_ros.core.vocabulary import DRIVERS, RUN_MODES
 from sling_ros.launcher.processes import graph
 from sling_ros.nodes import NODES, PLANT
@@ -55,8 +56,7 @@ def test_the_tracker_on_measured_states_enters_each_phase_where_the_controller_d
     tracker = PhaseSequence(prepare(run.mission))
     s = run.series
     for k in range(len(s["t"])):
-        tracker.update(s["t"][k], SlingState(*(s[c][k] for c in (
-            "theta", "theta_dot", "phi", "phi_dot", "length", "length_rate"))))
+        tracker.update(s["t"][k], state_at(s, k))
     assert tracker.transitions == run.transitions  # the same End, on the same samples
 
 

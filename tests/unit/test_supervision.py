@@ -3,9 +3,9 @@ and the controller's hold / resume / abort."""
 import pytest
 
 from sling_ros.core.controller import MissionController
-from sling_ros.core.dynamics import SlingState
 from sling_ros.core.phases import PhaseSequence, prepare
 from sling_ros.core.plant import Plant
+from sling_ros.core.simulate import state_at
 from sling_ros.core.supervision import MeasuredRun, MissionStart, Sample
 from sling_ros.core.timebase import nanoseconds, run_time_limit, sample_time
 from sling_ros.core.vocabulary import ABORTED, COMPLETE
@@ -19,8 +19,7 @@ def replay(name, keep_all=True, **changes):
     setup = prepare(run.mission)
     tracker, measured = PhaseSequence(setup), MeasuredRun(setup, keep_all=keep_all)
     for k in range(len(s["t"])):
-        st = SlingState(*(s[c][k] for c in ("theta", "theta_dot", "phi", "phi_dot", "length",
-                                            "length_rate")))
+        st = state_at(s, k)
         entered = len(tracker.transitions)
         tracker.update(s["t"][k], st)
         measured.add(s["t"][k], st, s["torque"][k], s["tension"][k],
