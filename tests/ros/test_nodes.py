@@ -392,12 +392,13 @@ class StreamingDrivers(Node):
 
     ORIGIN = 1.7e9  # s
 
-    def __init__(self, ms, angle_bias: float = 0.0):
+    def __init__(self, ms, angle_bias: float = 0.0, vel_limit: float = math.inf):
         from sling_ros.core.phases import prepare
         super().__init__("rig_drivers")
-        self.plant = prepare(ms).plant()
+        self.ms, self.plant = ms, prepare(ms).plant()
         self.dt, self.k, self.command = ms.control_period, 0, (0.0, 0.0)
         self.angle_bias = angle_bias  # rad: the tether-angle encoder's zero off
+        self.vel_limit = vel_limit  # rad/s: the hub drive's own speed limit
         self.stamps: list[float] = []
         self.commands: list[float] = []  # the stamps they answer
         self.pub = self.create_publisher(JointState, names.STATE, qos.STREAM)
@@ -411,13 +412,41 @@ class StreamingDrivers(Node):
 
     def tick(self):
         if self.stamps:
-            self.plant.step(self.dt, *self.command)
+            self.plant.step(self.dt, *self.limited(*self.command))
             self.k += 1
         t = self.ORIGIN + self.k * self.dt
         self.stamps.append(t)
         m = self.plant.measure()
         self.pub.publish(convert.state_message(t, m._replace(
             state=m.state._replace(phi=m.state.phi + self.angle_bias))))
+
+    def limited(self, torque: float, winch_rate: float) -> tuple[float, float]:
+        """The command as a drive with a speed limit applies it (as ODrive's vel_limit
+        in torque control): the torque cut to what closes half the hub's gap to the
+        limit in a period, whatever the controller asks."""
+        from sling_ros.core.laws import system_inertia
+        s, ms = self.plant.state, self.ms
+        inertia = system_inertia(ms.hub_inertia, ms.payload_mass, ms.hub_radius, s.length, s.phi)
+        return min(torque, 0.5 * inertia * (self.vel_limit - s.theta_dot) / self.dt), winch_rate
+
+
+STATE_TOPIC = "/" + names.STATE.lstrip("/")  # as the recorder resolves it
+
+
+def recorded_from(recorder, drivers) -> list[int]:
+    """[the drivers' tick of the first state the recorder writes], once it does:
+    the states before it were sent before the recorder had matched the drivers."""
+    from rclpy.serialization import deserialize_message
+    first: list[int] = []
+    write = recorder.bag.write
+
+    def spy(topic, t_ns, raw):
+        if topic == STATE_TOPIC and not first:
+            stamp = convert.stamp_ns(deserialize_message(raw, JointState).header.stamp) / 1e9
+            first.append(round((stamp - drivers.ORIGIN) / drivers.dt))
+        write(topic, t_ns, raw)
+    recorder.bag.write = spy
+    return first
 
 
 def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_path):
@@ -434,12 +463,16 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
     ex = SingleThreadedExecutor()
     for n in (drivers, ctrl, sup, rec, op):
         ex.add_node(n)
+    first = recorded_from(rec, drivers)
     try:
         spin_until(ex, lambda: op.triggers[names.START].service_is_ready()
                    and sup.start.waiting > 30)  # states have streamed for a while
         assert not sup.measured.samples
         assert op.call(ex, names.START).success
         spin_until(ex, lambda: len(drivers.commands) > 50 and sup.measured.samples > 50)
+        ex.remove_node(drivers)  # the states stop; the recorder takes what was sent
+        spin_until(ex, lambda: first
+                   and rec.bag.counts[STATE_TOPIC] == len(drivers.stamps) - first[0])
     finally:
         for n in (drivers, ctrl, sup, rec, op):
             n.destroy_node()  # the recorder closes its bag
@@ -457,13 +490,13 @@ def test_a_mission_on_streaming_drivers_starts_at_the_first_command(ros, tmp_pat
 
 
 @contextmanager
-def on_streaming_drivers(ros, ms, angle_bias: float = 0.0, **supervisor_params):
+def on_streaming_drivers(ros, ms, vel_limit: float = math.inf, **supervisor_params):
     """(drivers, controller, supervisor, operator, executor) of a drivers-mode graph
     on StreamingDrivers, their states streaming, the mission not yet started."""
     params = launcher_params(ms, "drivers", specs=[s for s in NODES if s not in (SIM, RECORDER)])
     params.nodes[SUPERVISOR.name].update(supervisor_params)
     ros(params)
-    nodes = drivers, ctrl, sup, op = StreamingDrivers(ms, angle_bias), ControlNode(), \
+    nodes = drivers, ctrl, sup, op = StreamingDrivers(ms, vel_limit=vel_limit), ControlNode(), \
         SupervisorNode(), Operator()
     ex = SingleThreadedExecutor()
     for n in nodes:
@@ -497,21 +530,22 @@ def test_drivers_that_stop_after_a_silent_controller_tripped_are_lost(ros):
 
 
 def test_a_hub_held_short_of_its_rate_trips_the_mission_as_an_overrun(ros):
-    """Drivers whose tether-angle encoder is zeroed 0.05 rad off, the hub's observer
-    off: the model sees a pull on the docked hub that is not there, and the spin-up's
-    rate loop settles short of the deployment rate, which it never reaches (offline
-    too, half a count off: tests/unit/test_robustness.py; 0.05 rad keeps it short
-    when a loaded host holds commands over two ticks). With the tracking envelope off
-    (a hub held short of its rate can be within it), the supervisor trips the
-    mission where the offline run stops, 3 x its plan + 100 periods, naming where the
-    sling stood, and holds it: the hub turning, the winch still."""
+    """A hub drive whose own speed limit is set at 2.99 rad/s, under the 3 rad/s the
+    spin-up ends at: the hub never reaches the deployment rate, whatever torque the
+    controller asks and however late its commands come (a hub held short by the
+    model instead, offline: tests/unit/test_robustness.py). With the tracking
+    envelope off (a hub held short of its rate can be within it), the supervisor
+    trips the mission where the offline run stops, 3 x its plan + 100 periods,
+    naming where the sling stood, and holds it: the hub turning, the winch still."""
     from sling_ros.core.phases import prepare
     from sling_ros.core.timebase import run_time_limit
-    ms = mission("lab_tabletop", torque_observer_gain=0.0, final_length=0.2)
+    ms = mission("lab_tabletop", final_length=0.2)
     setup = prepare(ms)
     limit = run_time_limit(setup.plan.mission_time, ms.control_period)
+    vel_limit = 2.99
+    assert vel_limit < ms.deploy_start_rate
     # (one executor for the whole graph: a 30 ms hiccup is not this test's silent controller)
-    with on_streaming_drivers(ros, ms, angle_bias=-0.05, max_tracking_error=math.inf,
+    with on_streaming_drivers(ros, ms, vel_limit=vel_limit, max_tracking_error=math.inf,
                               command_timeout=0.5) as (drivers, ctrl, sup, op, ex):
         assert op.call(ex, names.START).success
         try:
@@ -522,11 +556,11 @@ def test_a_hub_held_short_of_its_rate_trips_the_mission_as_an_overrun(ros):
         held = drivers.plant.state
     trips = [e for e in sup.events if e["event"].startswith("trip")]
     assert trips[0]["event"].startswith("trip: mission overrun: "), sup.events
-    assert "in initial_spin with the hub at 2.99" in trips[0]["event"], trips
+    assert "in initial_spin with the hub at 2.99 of 6 rad/s" in trips[0]["event"], trips
     t0 = setup.initial.time
     assert t0 + limit < trips[0]["t_s"] <= t0 + limit + 2 * ms.control_period
     assert sup.judged()[0] == "tripped"
-    assert held.theta_dot == pytest.approx(ms.deploy_start_rate, rel=1e-3)
+    assert held.theta_dot == pytest.approx(vel_limit, rel=1e-6)
     assert held.length_rate == 0.0 and held.length == ms.initial_length
 
 
