@@ -30,8 +30,8 @@ from ..drives.scaling import Scaling
 from ..recording.bag import message_counts
 from ..nodes import (COMMAND_TIMEOUT, CONTROLLER, DRIVE, NODES, REALTIME_PRIORITY, RECORDER,
                      SIM, SUPERVISOR, command_timeout)
-from .processes import (DOMAIN_IDS,  RunError, dead, graph, graph_params, ros_domain,
-                        EMULATOR, start_emulator, start_nodes, stop_nodes)
+from .processes import (DOMAIN_IDS, EMULATOR, RunError, continue_nodes, dead, graph,
+                        graph_params, ros_domain, start_emulator, start_nodes, stop_nodes)
 from ..ros import names
 from .watcher import GraphWatcher
 
@@ -183,6 +183,7 @@ def _run(ms: Mission, opts: RunOptions, progress) -> tuple[int, dict]:
                                                          "error": "interrupted"}
         finally:
             _ignore_signals()  # the plant is safe; stopping and writing are bounded
+            continue_nodes(procs)  # a stopped recorder takes what the others send now
             # the nodes first, each ending once the recorder holds all it sent (the
             # drive node leaves the drives held, then disabled); then the recorder,
             # which writes all it holds; the emulated rig last

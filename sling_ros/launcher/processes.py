@@ -144,12 +144,23 @@ def start_emulator(ms, rig_path: str, domain: int, log_dir: Path, timeout: float
     return EMULATOR, proc
 
 
+def continue_nodes(procs: Procs) -> None:
+    """SIGCONT every node still running: one someone stopped (SIGSTOP, a debugger's
+    Ctrl-Z) runs again, to end on its own path when asked (a drive node leaving the
+    drives held and disabled, the recorder taking what the others send and closing
+    its bag) instead of being killed after the grace with its work undone."""
+    for _, p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGCONT)
+
+
 def stop_nodes(procs: Procs) -> dict[str, int]:
-    """SIGINT every node, then SIGKILL what has not ended within STOP_GRACE (after a
-    stack dump to its log); return each one's exit code."""
+    """SIGINT every node (continued, if stopped), then SIGKILL what has not ended
+    within STOP_GRACE (after a stack dump to its log); return each one's exit code."""
     for _, p in procs:
         if p.poll() is None:
             p.send_signal(signal.SIGINT)
+    continue_nodes(procs)
     deadline = time.monotonic() + STOP_GRACE
     codes = {}
     for name, p in procs:

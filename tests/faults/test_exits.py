@@ -9,6 +9,7 @@ would change the exit under test."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import time
@@ -158,6 +159,34 @@ def test_a_killed_recorder_fails_the_run_and_its_bag_is_reported_to_its_last_flu
     must = {s.stamp_ns for wall, s in probe.states if wall < killed - flush - 0.3}
     assert must and must <= recorded
     assert report["summary"]["steps"] > 0
+
+
+def test_a_node_stopped_when_sling_run_ends_is_continued_to_end_on_its_own_path(tmp_path):
+    """The recorder stopped (SIGSTOP, as a debugger's Ctrl-Z) mid-deployment, then
+    Ctrl-C to `sling run`: the recorder is continued to take its SIGINT and closes
+    its bag (not killed after the grace with the bag left for recovery); the drivers
+    hold."""
+    domain = explicit_domain()
+    with drivers(tmp_path, domain), Probe(domain) as probe:
+        run = start_run(domain, "--runs-dir", str(tmp_path / "runs"))
+        try:
+            recorder = child(run, RECORDER.executable)
+            wait_deploying(probe, run)
+            os.kill(recorder, signal.SIGSTOP)
+            run.send_signal(signal.SIGINT)
+            code, result = finish(run)
+        finally:
+            end(run)
+        assert code == 1 and result["outcome"] == "aborted", (result.get("error"), result.get("events"))
+        assert result["node_exit_codes"][RECORDER.executable] == 0, result.get("node_logs")
+        assert "killed_after_grace" not in result
+        assert result["drivers_hold"]["why_not"] is None
+        gone = time.monotonic()
+        probe.spin_for(1.0)
+        assert_held(probe.since(gone))
+    recorded = read_run(Path(result["bag_path"]))
+    assert not recorded.recovery.completed  # closed by the recorder, not left for recovery
+    assert recorded.summary["outcome"] == "aborted"
 
 
 def test_frozen_drivers_fail_the_run_within_seconds_naming_the_plant(tmp_path):
