@@ -159,3 +159,24 @@ def test_a_margin_no_ramp_can_keep_is_named():
     tension from where its deployment starts."""
     with pytest.raises(InfeasibleError, match="damping_tension_margin"):
         mission_reference(mission("lab_ideal", **DAMPED, beta=0.0))
+
+
+@pytest.mark.parametrize("name", ["paper_fig5", "paper_fig6"])
+def test_the_open_loop_at_constrained_power_is_already_as_short_as_its_energy_allows(name):
+    """Why the damped law's constrained-power goal cannot be met in full
+    (msg_docs/damped_deployment.md, Limits): the open-loop run draws the full power from
+    start to end, and its reel brakes the kinetic energy the deployment stores, as any
+    law deploying at that hub rate must; it leaves the tether librating at its
+    power-limited angle, under 0.25 deg."""
+    run = simulate(mission(name), extend=2000.0)
+    ms, s, series = run.mission, run.summary, run.series
+    assert s["completed"]
+    assert s["input_energy_J"] == pytest.approx(ms.power_limit * s["mission_time_s"], rel=1e-4)
+    end = int(np.searchsorted(series["t"], s["mission_time_s"]))
+    w, m, r, lf = series["theta_dot"][end], ms.payload_mass, ms.hub_radius, ms.final_length
+    if name == "paper_fig6":  # deployed at deploy_start_rate, then spun up without braking
+        w = ms.deploy_start_rate
+    stored = 0.5 * m * w * w * ((lf + r) ** 2 - (ms.initial_length + r) ** 2)
+    assert s["tether_braking_energy_J"] == pytest.approx(stored, rel=1e-4)  # to O(phi^2)
+    after = np.abs(series["phi"][end:])
+    assert math.radians(0.2) < after.max() < math.radians(0.25)
