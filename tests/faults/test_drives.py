@@ -16,10 +16,12 @@ from types import SimpleNamespace
 import pytest
 import yaml
 
-from sling_ros.core.dynamics import SlingState
-from tests.conftest import CONFIG
+from sling_ros.core.dynamics import PlantParams, SlingState, kinetic_energy
+from sling_ros.nodes import DRIVE
+from tests.conftest import CONFIG, mission
 from tests.processes import SLING, assert_held, child, end, explicit_domain, sling_command
-from tests.system.test_hil import CAN_BACKENDS, emulator_states, rig_file, wait_for_deployment
+from tests.system.test_hil import (CAN_BACKENDS, DISABLED, LEFT_ALONE, emulator_states,
+                                   rig_file, wait_for_deployment)
 
 LAB = CONFIG / "lab_ideal.yaml"
 
@@ -156,3 +158,50 @@ def test_a_silent_controller_is_held_by_the_drive_node_within_its_timeout(tmp_pa
     assert held[0]["length"] < 1.0
     assert_held([SimpleNamespace(state=SlingState(*(s[f] for f in SlingState._fields)))
                  for s in held[:20]], rate=held[0]["theta_dot"], rel=0.01, least=10)
+
+
+@pytest.mark.parametrize("backend", CAN_BACKENDS)
+def test_a_drive_node_stopped_past_the_drives_own_stop_ends_without_moving_them(
+        real_bus_rig, tmp_path, backend):
+    """The drive node stopped (SIGSTOP) mid-deployment until the drives have stopped by
+    themselves (CiA-402's heartbeat quick stop, an ODrive's watchdog), then Ctrl-C to
+    `sling run`: continued, the drive node ends on its own path, and leaves the drives
+    as they stopped: the winch still, no drive enabled again, and once the hub's drive
+    is passive (CiA-402's quick-stop ramp may drive it against the tether's pull), no
+    energy put in (an idle hub coasts, trading speed with the librating tether)."""
+    rig, emulator = real_bus_rig
+    run = run_hil(rig, tmp_path)
+    drive = None
+    try:
+        drive = child(run, DRIVE.executable)
+        wait_moving(emulator)
+        os.kill(drive, signal.SIGSTOP)
+        deadline = time.monotonic() + 10.0
+        while not all(emulator.states()[-1][f"{d}_state"] in LEFT_ALONE[backend]
+                      for d in ("hub", "winch")):
+            assert time.monotonic() < deadline, emulator.states()[-1]
+            time.sleep(0.05)
+        left = emulator.states()[-1]
+        if run.poll() is None:  # (or the mission failed by itself, the plant unheard)
+            run.send_signal(signal.SIGINT)
+        out, err = run.communicate(timeout=120)
+    finally:
+        end(run)
+        if drive is not None and run.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(drive, signal.SIGKILL)
+    result = json.loads(out)
+    assert result["outcome"] in ("aborted", "failed"), err
+    assert result["node_exit_codes"][DRIVE.executable] == 0, result.get("node_logs")
+    assert "killed_after_grace" not in result
+    time.sleep(1.0)  # the emulated drives, left to themselves
+    after = [s for s in emulator.states() if s["wall"] > left["wall"]]
+    assert after and all(s["length_rate"] == 0.0 for s in after)
+    assert all(s[f"{d}_state"] in LEFT_ALONE[backend] + DISABLED[backend]
+               for s in after for d in ("hub", "winch")), after[-1]
+    params = PlantParams.from_mission(mission("lab_ideal"))
+
+    def energy(s):
+        return kinetic_energy(params, SlingState(*(s[f] for f in SlingState._fields)))
+    passive = [s for s in after if s["hub_state"] in DISABLED[backend]]
+    assert passive and max(map(energy, passive)) <= energy(passive[0]) * (1 + 1e-3)
