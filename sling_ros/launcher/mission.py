@@ -183,7 +183,9 @@ def _run(ms: Mission, opts: RunOptions, progress) -> tuple[int, dict]:
                                                          "error": "interrupted"}
         finally:
             _ignore_signals()  # the plant is safe; stopping and writing are bounded
-            continue_nodes(procs)  # a stopped recorder takes what the others send now
+            # a stopped recorder takes what the others send as they end; a node that
+            # commands anything is continued only once its SIGINT is pending (stop_nodes)
+            continue_nodes([(n, p) for n, p in procs if n == RECORDER.executable])
             # the nodes first, each ending once the recorder holds all it sent (the
             # drive node leaves the drives held, then disabled); then the recorder,
             # which writes all it holds; the emulated rig last

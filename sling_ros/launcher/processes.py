@@ -148,7 +148,9 @@ def continue_nodes(procs: Procs) -> None:
     """SIGCONT every node still running: one someone stopped (SIGSTOP, a debugger's
     Ctrl-Z) runs again, to end on its own path when asked (a drive node leaving the
     drives held and disabled, the recorder taking what the others send and closing
-    its bag) instead of being killed after the grace with its work undone."""
+    its bag) instead of being killed after the grace with its work undone. Sent after
+    a node's SIGINT (stop_nodes), that SIGINT is pending as it resumes: a stopped
+    controller is not first left running on the states it missed."""
     for _, p in procs:
         if p.poll() is None:
             p.send_signal(signal.SIGCONT)
