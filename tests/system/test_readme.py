@@ -29,11 +29,14 @@ EXITS = {  # what the README says each ends with
     # CI: the hub 1.9 % short of its final rate at the schedule's end), or failed when
     # the starved drives then let the hub drift in the post-mission hold (once in CI:
     # 6.05 -> 6.16 rad/s, 2.1 % of states late, 4 watchdog holds), or tripped on a
-    # controller it starved silent (once in CI: 0.032 s, 5.5 % late); the run's own
-    # report must name the starvation (HIL_STARVED)
+    # controller it starved silent (once in CI: 0.032 s, 5.5 % late) or on a tether the
+    # drives' watchdog holds swung past its envelope (once under a busy loop: 1.73033
+    # rad, 2.6 % late, 3 holds); the run's own report must name the starvation and
+    # one of these (HIL_STARVED)
     "--mode hil": {0, 1, 4, 5},
 }
-HIL_STARVED = {1: "controller silent", 5: "the motor drivers do not hold the sling"}
+HIL_STARVED = {1: ("controller silent", "beyond max_tether_angle"),
+               5: ("the motor drivers do not hold the sling",)}
 OUTCOMES = {0: ("complete",), 1: ("tripped", "aborted"), 4: ("degraded",)}
 
 
@@ -64,7 +67,7 @@ def test_readme_command(command, workdir):
         newest = sorted((workdir / "runs").iterdir())[-1]
         summary = json.loads((newest / "summary.json").read_text())
         said = out.stderr + " ".join(summary.get("violations", []))
-        assert starved(summary) and HIL_STARVED[out.returncode] in said, (
+        assert starved(summary) and any(w in said for w in HIL_STARVED[out.returncode]), (
             out.stderr[-1500:], summary.get("timing"), summary.get("drives"))
         return  # (the host's doing, its report says so)
     assert out.stdout.strip()
