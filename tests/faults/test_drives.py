@@ -187,7 +187,7 @@ def test_a_drive_node_stopped_past_the_drives_own_stop_ends_without_moving_them(
         out, err = run.communicate(timeout=120)
     finally:
         end(run)
-        if drive is not None and run.poll() is None:
+        if drive is not None:  # this test stopped it: a run that did not continue it
             with contextlib.suppress(ProcessLookupError):
                 os.kill(drive, signal.SIGKILL)
     result = json.loads(out)

@@ -392,12 +392,11 @@ class StreamingDrivers(Node):
 
     ORIGIN = 1.7e9  # s
 
-    def __init__(self, ms, angle_bias: float = 0.0, vel_limit: float = math.inf):
+    def __init__(self, ms, vel_limit: float = math.inf):
         from sling_ros.core.phases import prepare
         super().__init__("rig_drivers")
         self.ms, self.plant = ms, prepare(ms).plant()
         self.dt, self.k, self.command = ms.control_period, 0, (0.0, 0.0)
-        self.angle_bias = angle_bias  # rad: the tether-angle encoder's zero off
         self.vel_limit = vel_limit  # rad/s: the hub drive's own speed limit
         self.stamps: list[float] = []
         self.commands: list[float] = []  # the stamps they answer
@@ -416,9 +415,7 @@ class StreamingDrivers(Node):
             self.k += 1
         t = self.ORIGIN + self.k * self.dt
         self.stamps.append(t)
-        m = self.plant.measure()
-        self.pub.publish(convert.state_message(t, m._replace(
-            state=m.state._replace(phi=m.state.phi + self.angle_bias))))
+        self.pub.publish(convert.state_message(t, self.plant.measure()))
 
     def limited(self, torque: float, winch_rate: float) -> tuple[float, float]:
         """The command as a drive with a speed limit applies it (as ODrive's vel_limit
