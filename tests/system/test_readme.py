@@ -28,15 +28,14 @@ EXITS = {  # what the README says each ends with
     # complete; degraded when a shared host starves the loop of its deadlines (once in
     # CI: the hub 1.9 % short of its final rate at the schedule's end), or failed when
     # the starved drives then let the hub drift in the post-mission hold (once in CI:
-    # 6.05 -> 6.16 rad/s, 2.1 % of states late, 4 watchdog holds), or tripped on a
-    # controller it starved silent (once in CI: 0.032 s, 5.5 % late) or on a tether the
-    # drives' watchdog holds swung past its envelope (once under a busy loop: 1.73033
-    # rad, 2.6 % late, 3 holds); the run's own report must name the starvation and
-    # one of these (HIL_STARVED)
+    # 6.05 -> 6.16 rad/s, 2.1 % of states late, 4 watchdog holds), or tripped on
+    # whichever envelope the late commands and the watchdog's holds took the sling
+    # past (seen: a silent controller, 0.032 s at 5.5 % late; the tether angle, 1.73
+    # rad at 2.6 %; the tracking error, 0.101 at 18 %): the run's own report must name
+    # the starvation and what it led to (HIL_STARVED)
     "--mode hil": {0, 1, 4, 5},
 }
-HIL_STARVED = {1: ("controller silent", "beyond max_tether_angle"),
-               5: ("the motor drivers do not hold the sling",)}
+HIL_STARVED = (1, 5)
 OUTCOMES = {0: ("complete",), 1: ("tripped", "aborted"), 4: ("degraded",)}
 
 
@@ -66,9 +65,13 @@ def test_readme_command(command, workdir):
     if "--mode hil" in command and out.returncode in HIL_STARVED:
         newest = sorted((workdir / "runs").iterdir())[-1]
         summary = json.loads((newest / "summary.json").read_text())
-        said = out.stderr + " ".join(summary.get("violations", []))
-        assert starved(summary) and any(w in said for w in HIL_STARVED[out.returncode]), (
-            out.stderr[-1500:], summary.get("timing"), summary.get("drives"))
+        violations = summary.get("violations", [])
+        assert starved(summary) and summary["outcome"] in ("tripped", "failed"), (
+            out.returncode, violations, summary.get("timing"), summary.get("drives"))
+        assert any(v.startswith("deadline misses") for v in violations) \
+            or int((summary.get("drives") or {}).get("watchdog_events", 0)) > 0, violations
+        led_to = [v for v in violations if not v.startswith("deadline misses")]
+        assert led_to or summary.get("error"), violations  # and what it led to
         return  # (the host's doing, its report says so)
     assert out.stdout.strip()
     if "--json" in args:
