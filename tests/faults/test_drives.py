@@ -17,6 +17,7 @@ import pytest
 import yaml
 
 from sling_ros.core.dynamics import PlantParams, SlingState, kinetic_energy
+from sling_ros.drives.rig import AXES
 from sling_ros.nodes import DRIVE
 from tests.conftest import CONFIG, mission
 from tests.processes import SLING, assert_held, child, end, explicit_domain, sling_command
@@ -63,6 +64,11 @@ def real_bus_rig(tmp_path, backend):
         yield path, emulator
     finally:
         end(emulator.proc)
+
+
+def plant_state(s: dict) -> SlingState:
+    """The sling's state in one of the emulator's logged states."""
+    return SlingState(*(s[f] for f in SlingState._fields))
 
 
 def run_hil(rig: Path, tmp_path: Path, *args: str) -> subprocess.Popen:
@@ -156,8 +162,8 @@ def test_a_silent_controller_is_held_by_the_drive_node_within_its_timeout(tmp_pa
     assert states[held]["wall"] - stopped < 0.05 + 0.01 + 0.1 + 0.15, states[:held + 1]
     held = states[held:]
     assert held[0]["length"] < 1.0
-    assert_held([SimpleNamespace(state=SlingState(*(s[f] for f in SlingState._fields)))
-                 for s in held[:20]], rate=held[0]["theta_dot"], rel=0.01, least=10)
+    assert_held([SimpleNamespace(state=plant_state(s)) for s in held[:20]],
+                rate=held[0]["theta_dot"], rel=0.01, least=10)
 
 
 @pytest.mark.parametrize("backend", CAN_BACKENDS)
@@ -177,8 +183,7 @@ def test_a_drive_node_stopped_past_the_drives_own_stop_ends_without_moving_them(
         wait_moving(emulator)
         os.kill(drive, signal.SIGSTOP)
         deadline = time.monotonic() + 10.0
-        while not all(emulator.states()[-1][f"{d}_state"] in LEFT_ALONE[backend]
-                      for d in ("hub", "winch")):
+        while not all(emulator.states()[-1][f"{d}_state"] in LEFT_ALONE[backend] for d in AXES):
             assert time.monotonic() < deadline, emulator.states()[-1]
             time.sleep(0.05)
         left = emulator.states()[-1]
@@ -198,10 +203,10 @@ def test_a_drive_node_stopped_past_the_drives_own_stop_ends_without_moving_them(
     after = [s for s in emulator.states() if s["wall"] > left["wall"]]
     assert after and all(s["length_rate"] == 0.0 for s in after)
     assert all(s[f"{d}_state"] in LEFT_ALONE[backend] + DISABLED[backend]
-               for s in after for d in ("hub", "winch")), after[-1]
+               for s in after for d in AXES), after[-1]
     params = PlantParams.from_mission(mission("lab_ideal"))
 
     def energy(s):
-        return kinetic_energy(params, SlingState(*(s[f] for f in SlingState._fields)))
+        return kinetic_energy(params, plant_state(s))
     passive = [s for s in after if s["hub_state"] in DISABLED[backend]]
     assert passive and max(map(energy, passive)) <= energy(passive[0]) * (1 + 1e-3)
