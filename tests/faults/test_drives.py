@@ -196,7 +196,8 @@ def test_a_drive_node_stopped_past_the_drives_own_stop_ends_without_moving_them(
             with contextlib.suppress(ProcessLookupError):
                 os.kill(drive, signal.SIGKILL)
     result = json.loads(out)
-    assert result["outcome"] in ("aborted", "failed"), err
+    # (aborted by the Ctrl-C; failed, the plant unheard; or tripped on its own before it)
+    assert result["outcome"] in ("aborted", "failed", "tripped"), err
     assert result["node_exit_codes"][DRIVE.executable] == 0, result.get("node_logs")
     assert "killed_after_grace" not in result
     time.sleep(1.0)  # the emulated drives, left to themselves
