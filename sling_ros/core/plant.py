@@ -49,21 +49,27 @@ WRAP_ANGLE = math.radians(91.0)
 
 
 class Slack(NamedTuple):
-    """Where a simulated tether left the taut-tether model: slack (tension < 0) or,
-    with an `angle`, wrapping on the hub (|phi| past WRAP_ANGLE); within `span` s after
-    `time` (s, the last sample the model held at), the tension there (N)."""
+    """Where a simulated tether left the taut-tether model: slack (tension < 0); with
+    an `angle`, wrapping on the hub (|phi| past WRAP_ANGLE); with `reeled_in`, reeled in
+    to the hub (L at 0, where the tether-angle equation is singular, or the state no
+    longer finite). Within `span` s after `time` (s, the last sample the model held
+    at), the tension there (N)."""
 
     time: float
     span: float
     tension: float
     angle: float | None = None  # (rad) the tether's angle, when it wrapped
+    reeled_in: bool = False
 
     def describe(self) -> str:
         where = f"within {self.span:.6g} s after" if self.span else "at"
-        what = (f"slack tether {where} t = {self.time:.9g} s (tension {self.tension:.6g} N)"
-                if self.angle is None else
-                f"tether wrapping on the hub {where} t = {self.time:.9g} s (angle "
-                f"{self.angle:.6g} rad, past 91 deg)")
+        if self.reeled_in:
+            what = f"tether reeled in to the hub {where} t = {self.time:.9g} s"
+        elif self.angle is None:
+            what = f"slack tether {where} t = {self.time:.9g} s (tension {self.tension:.6g} N)"
+        else:
+            what = (f"tether wrapping on the hub {where} t = {self.time:.9g} s (angle "
+                    f"{self.angle:.6g} rad, past 91 deg)")
         return what + ", where the equations, a taut tether's, no longer describe the sling"
 
 
@@ -133,6 +139,13 @@ class Plant:
     tension sensor then reads. The first step that pays the reel out releases it,
     the payload co-rotating with the hub (phi_dot = 0, L_dot = 0).
 
+    A step that would take the tether to zero length (or the state out of the finite
+    numbers) is not taken: the plant keeps the state it began in, and `slack` reports
+    the tether reeled in. A `cut` plant has lost its tether (what an emulated rig
+    carries on as past the model's end): the hub turns alone under the torque, the
+    reel runs at the winch's rate between its ends, the tether's angle stays where
+    it was, and the sensor reads no tension.
+
     Parameters
     ----------
     params : the sling and its limits.
@@ -148,6 +161,8 @@ class Plant:
         self._y = np.array([*map(float, state), input_energy, braking_energy, 0.0,
                             state.length_rate, math.inf], dtype=float)
         self.docked = docked
+        self.severed = False  # `cut`: the hub alone
+        self._reeled_in = False  # a step refused at zero length (`slack`)
         if docked:
             self._y[[_PHD, _LD, _TARGET]] = 0.0  # latched: co-rotating, the reel held
             rigid = self._y.copy()
@@ -170,15 +185,23 @@ class Plant:
         return float(self._y[_TMIN])
 
     def slack(self, t: float, dt: float) -> Slack | None:
-        """The slack (or wrap) of the last step, taken from `t` (s) for `dt` s; None:
-        the tether taut and clear of the hub."""
+        """The slack (wrap, reel-in) of the last step, taken from `t` (s) for `dt` s;
+        None: the tether taut and clear of the hub."""
         low, phi = self.lowest_tension, float(self._y[_PH])
+        if self._reeled_in:
+            return Slack(t, dt, self.measure().tension, reeled_in=True)
         if low < 0.0:
             return Slack(t, dt, low)
         return Slack(t, dt, low, phi) if abs(phi) > WRAP_ANGLE else None
 
     def measure(self) -> Measurement:
         """The sensors' reading now: state, held torque, tension, power, energies."""
+        if self.severed:  # (the taut tether's tension and energy are singular at L = 0)
+            y, state = self._y, self.state
+            torque = float(y[_TORQUE])
+            return Measurement(state, torque, 0.0, torque * state.theta_dot,
+                               0.5 * self.params.hub_inertia * state.theta_dot ** 2,
+                               float(y[_EIN]), float(y[_EBR]))
         *s, torque, tension, ke, e_in, e_br = _measure(self._packed, self._y)
         state = SlingState(*s)
         if self.docked:  # the latch's load: the payload's centripetal force
@@ -219,9 +242,36 @@ class Plant:
             limit(self.params, torque, winch_rate, 0.0, 0.0)  # raises, naming the command
         if self.docked and winch_rate > 0.0:
             self.docked = False  # paying out lifts the payload off its latch
+        if self.severed:
+            return self._step_severed(dt, torque, winch_rate)
         if self.docked:
             return self._step_docked(dt, torque)
+        before = self._y.copy()
         torque, winch_rate, flags = _step(self._packed, self._y, dt, torque, winch_rate)
+        if not (self._y[_L] > 0.0 and np.isfinite(self._y).all()):
+            self._y[:] = before  # the tether at the hub: past the model
+            self._reeled_in = True
+        return Applied(torque, winch_rate, _clamped(flags))
+
+    def cut(self) -> None:
+        """The tether lost: from the next step on, the hub alone (see the class)."""
+        self.severed, self.docked = True, False
+        self._y[[_PHD, _LD]] = 0.0
+
+    def _step_severed(self, dt: float, torque: float, winch_rate: float) -> Applied:
+        y, p = self._y, self.params
+        torque, winch_rate, flags = _limit(self._packed, torque, winch_rate, y[_WD], y[_L])
+        if winch_rate < 0.0 and y[_L] <= 0.0:  # all in
+            winch_rate, flags = 0.0, flags | 8
+        accel = torque / p.hub_inertia
+        turned = y[_WD] * dt + 0.5 * accel * dt * dt
+        y[_TH] += turned
+        y[_WD] += accel * dt
+        y[_EIN] += torque * turned
+        free = y[_L] + winch_rate * dt
+        y[_L] = min(max(free, 0.0), p.tether_length)
+        y[_LD] = winch_rate if y[_L] == free else 0.0  # at an end the reel stops dead
+        y[_TORQUE], y[_TARGET], y[_TMIN] = torque, y[_LD], math.inf
         return Applied(torque, winch_rate, _clamped(flags))
 
     def _step_docked(self, dt: float, torque: float) -> Applied:

@@ -14,6 +14,13 @@ and the tabletop's length schedule ahead of it: offline, its tether angle then
 passes pi/2 by 0.07 rad per period held. Each backend's module adds its protocol
 (cia402_emulator: CiA-402 drives on SYNC; odrive_emulator: ODrive axes on their
 own clock).
+
+Past the taut-tether model's end (a slack tether, one wrapping on the hub or reeled
+in to it: where an offline run stops) the rig carries on as one whose tether was
+cut (`core.plant.Plant.cut`): the hub alone under its drive, the reel at the winch's
+rate, the load cell unloaded. The drives' protocols go on; the state log names the
+end (`slack`). Integrated on, the taut equations swing a wrapped 5 mm lab tether to
+500 rad/s and reel it in through zero length to NaN within half a second.
 """
 from __future__ import annotations
 
@@ -55,7 +62,7 @@ class EmulatedPlant:
         self.frozen: dict[str, tuple] = {}  # encoder -> (position, velocity) it reports
         self.silent = False
         self.moving = False  # held in the initial state until the first command
-        self.slack: str | None = None  # the first slack tether, described (core.plant.Slack)
+        self.slack: str | None = None  # the model's end, described (core.plant.Slack)
         self.last_step = time.monotonic()
 
     # what the drives apply (each backend's)
@@ -100,14 +107,18 @@ class EmulatedPlant:
         applied = self.plant.step(self.dt, torque, winch_rate)
         self.torque = applied.torque
         slack = self.slack is None and self.plant.slack(self.time, self.dt)
-        if slack:  # the supervisor sees it in the load cell's samples; recorded here too
+        if slack:  # the model's end: recorded here; the stack sees an unloaded load cell
             self.slack = slack.describe()
+            self.plant.cut()
         self.time += self.dt
         self.last_step = time.monotonic()
 
     def torque_reaching(self, target_rate: float, winch_rate: float) -> float:
         """The torque a drive's rate loop applies to bring the hub to `target_rate`
         within a step (a quick-stop ramp, a velocity mode)."""
+        if self.plant.severed:  # the hub alone
+            gap = target_rate - self.plant.state.theta_dot
+            return self.plant.params.hub_inertia * gap / self.dt
         return self.rates.torque_reaching(self.plant.state, winch_rate, target_rate)
 
     def ramped(self, decel: float) -> float:

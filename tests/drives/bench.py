@@ -3,6 +3,7 @@ the test's own, a backend brought up against its emulator, cycles under a
 command, and the checks every backend must pass the same way."""
 from __future__ import annotations
 
+import math
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -94,6 +95,27 @@ def assert_quick_stop_ramps_the_hub_and_holds_the_winch(emulator, backend, pause
     decel = (before["theta_dot"] - after["theta_dot"]) / (after["time"] - before["time"])
     assert decel == pytest.approx(backend.rig.hub.quick_stop_decel, rel=0.05)
     assert not any(s.operating for s in backend.status().values())
+
+
+def assert_a_tether_past_the_model_leaves_the_drives_working(emulator, backend) -> None:
+    """The 5 mm lab tether reeled in at 5 cm/s wraps on the hub within 0.1 s: the
+    emulated rig carries on as a cut tether (the taut equations reached NaN in 0.4 s
+    and stopped the emulator's cycle, its watchdogs with it), and the drives still
+    stop it: the winch at rest, the hub decelerating at quick_stop_decel."""
+    activate(backend)
+    samples = cycle(backend, 0.4, rate=-0.05)
+    truth = emulator.true_state()
+    assert "no longer describe the sling" in truth["slack"]
+    assert all(math.isfinite(v) for v in (*samples[-1].state, samples[-1].tension))
+    assert truth["tension"] == 0.0 and 0.0 <= truth["length"] < LAB.initial_length
+    backend.quick_stop()
+    cycle(backend, 0.2)
+    before = emulator.true_state()
+    cycle(backend, 0.5)
+    after = emulator.true_state()
+    assert before["length_rate"] == after["length_rate"] == 0.0
+    decel = (before["theta_dot"] - after["theta_dot"]) / (after["time"] - before["time"])
+    assert decel == pytest.approx(backend.rig.hub.quick_stop_decel, rel=0.05)
 
 
 def assert_a_frozen_encoder_of_a_moving_axis_is_found(emulator, backend) -> None:

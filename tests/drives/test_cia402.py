@@ -19,6 +19,7 @@ from sling_ros.drives.scaling import Scaling, to_int32, unwrap
 from tests.conftest import CONFIG
 from tests.drives.bench import (LAB, SETUP, activate,
                                 assert_a_frozen_encoder_of_a_moving_axis_is_found,
+                                assert_a_tether_past_the_model_leaves_the_drives_working,
                                 assert_the_controllers_error_frames_are_read, changed, cycle,
                                 on_bench, rig_on, wait_for)
 
@@ -187,6 +188,10 @@ def test_bus_silence_is_missing_feedback_and_the_drives_stop(bench):
     wait_for(lambda: emulator.true_state()["winch_state"] == QUICK_STOP_ACTIVE, 2.0,
              "the drives' own quick stop")
     wait_for(lambda: emulator.true_state()["length_rate"] == 0.0, 0.1, "the winch stopped")
+
+
+def test_a_tether_past_the_model_leaves_the_drives_working(bench):
+    assert_a_tether_past_the_model_leaves_the_drives_working(*bench)
 
 
 def test_a_frozen_encoder_of_a_moving_axis_is_found(bench):

@@ -18,6 +18,7 @@ from sling_ros.drives.rig import rig_from_dict
 from tests.conftest import CONFIG
 from tests.drives.bench import (LAB, SETUP, activate,
                                 assert_a_frozen_encoder_of_a_moving_axis_is_found,
+                                assert_a_tether_past_the_model_leaves_the_drives_working,
                                 assert_the_controllers_error_frames_are_read,
                                 assert_quick_stop_ramps_the_hub_and_holds_the_winch, changed, cycle,
                                 on_bench, rig_on, wait_for)
@@ -153,6 +154,10 @@ def test_bus_silence_is_missing_feedback_and_the_watchdog_stops_the_axes(bench):
     wait_for(lambda: emulator.true_state()["winch_state"] == "IDLE",
              backend.rig.timing["heartbeat_timeout"] + 1.0, "the watchdog's expiry")
     wait_for(lambda: emulator.true_state()["length_rate"] == 0.0, 0.1, "the winch braked")
+
+
+def test_a_tether_past_the_model_leaves_the_drives_working(bench):
+    assert_a_tether_past_the_model_leaves_the_drives_working(*bench)
 
 
 def test_a_frozen_encoder_of_a_moving_axis_is_found(bench):

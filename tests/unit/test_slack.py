@@ -5,7 +5,9 @@ import math
 
 import pytest
 
+from sling_ros.core.dynamics import SlingState
 from sling_ros.core.phases import prepare
+from sling_ros.core.plant import Plant
 from sling_ros.core.simulate import simulate, simulate_continuous
 from tests.conftest import CONFIG, mission
 from tests.unit.test_cli import sling
@@ -45,3 +47,41 @@ def test_the_cli_names_the_slack_and_fails():
     assert out.returncode == 1
     assert "NOT COMPLETED" in out.stdout and "SLACK" in out.stdout
     assert "slack tether within 0.01 s after t = 0 s" in out.stdout
+
+
+def test_a_step_that_would_reel_the_tether_in_through_the_hub_is_not_taken():
+    """0.4 mm of tether reeled in at 5 cm/s for 10 ms would pass L = 0, where the
+    tether-angle equation is singular: the plant keeps the state it had."""
+    setup = prepare(mission("lab_ideal"))
+    start = SlingState(0.0, 3.0, 0.3, 0.0, 0.0004, -0.05)
+    plant = Plant(setup.params, start)
+    plant.step(0.01, 0.0, -0.05)
+    assert plant.state == start
+    slack = plant.slack(0.5, 0.01)
+    assert slack.reeled_in and slack.tension == plant.measure().tension > 0.0
+    assert slack.describe().startswith("tether reeled in to the hub within 0.01 s after t = 0.5 s")
+
+
+def test_a_cut_tether_leaves_the_hub_alone_and_the_reel_between_its_ends():
+    """Past the model's end an emulated rig carries on as a cut tether: the hub's
+    inertia alone takes the torque, the reel stops dead at zero length, no tension."""
+    setup = prepare(mission("lab_ideal"))
+    p, dt = setup.params, 0.01
+    plant = setup.plant()
+    plant.cut()
+    before = plant.state
+    applied = plant.step(dt, 1e-3, -0.05)
+    after = plant.state
+    assert applied.torque == 1e-3 and applied.winch_rate == -0.05
+    assert after.theta_dot == pytest.approx(before.theta_dot + 1e-3 * dt / p.hub_inertia,
+                                            rel=1e-12)
+    assert after.theta - before.theta == pytest.approx(
+        before.theta_dot * dt + 0.5e-3 * dt * dt / p.hub_inertia, rel=1e-12)
+    assert after.length == pytest.approx(before.length - 0.05 * dt, rel=1e-12)
+    assert (after.phi, after.phi_dot) == (before.phi, 0.0)
+    assert plant.measure().tension == 0.0
+    for _ in range(20):  # 4.5 mm left: all in within 9 steps
+        plant.step(dt, 0.0, -0.05)
+    assert plant.state.length == 0.0 and plant.state.length_rate == 0.0
+    assert plant.step(dt, 0.0, -0.05).clamped == ("tether_length",)
+    assert plant.state.length == 0.0
