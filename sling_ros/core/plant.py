@@ -22,6 +22,9 @@ from .errors import CommandError
 # Far inside RK4's stability limit (2.8 rad); at 0.25 the energy ledger of every
 # shipped mission closes to < 1e-6 (at 0.5 the tabletop spin-up does not).
 SUBSTEP_SCALE = 0.25
+# Beyond this many sub-steps in one integration the motion is past the model: the
+# tether's swing, as L -> 0, grows without bound (phi_dot ~ 1 / L^2 as it is reeled in).
+MAX_SUBSTEPS = 100_000
 
 # Limits that can change a command, by the bit `_limit` sets for each.
 LIMITS = ("torque_limit", "power_limit", "winch_rate_limit", "tether_length")
@@ -139,8 +142,8 @@ class Plant:
     tension sensor then reads. The first step that pays the reel out releases it,
     the payload co-rotating with the hub (phi_dot = 0, L_dot = 0).
 
-    A step that would take the tether to zero length (or the state out of the finite
-    numbers) is not taken: the plant keeps the state it began in, and `slack` reports
+    A step that would take the tether to zero length (the state out of the finite
+    numbers, or its swing past MAX_SUBSTEPS) is not taken: the plant keeps the state it began in, and `slack` reports
     the tether reeled in. A `cut` plant has lost its tether (what an emulated rig
     carries on as past the model's end): the hub turns alone under the torque, the
     reel runs at the winch's rate between its ends, the tether's angle stays where
@@ -460,7 +463,11 @@ def _integrate(P, y, dt, lacc):
     a1, b1, c1 = _derivatives(m, r, inertia, tau, lacc, L, Ld, wd, ph, phd)
     # sqrt(|phi_ddot|): a strongly forced swing (a short tether on an accelerating hub)
     scale = _rate_scale(P, wd, phd, L, Ld) + math.sqrt(abs(b1))
-    n = max(1, math.ceil(dt * scale / SUBSTEP_SCALE))
+    steps = dt * scale / SUBSTEP_SCALE
+    if not steps <= MAX_SUBSTEPS:  # (or NaN) a tether reeled in to the hub: no state
+        y[_WD] = math.nan  # Plant.step refuses the step
+        return
+    n = max(1, math.ceil(steps))
     h = dt / n
     hh = 0.5 * h
     for i in range(n):

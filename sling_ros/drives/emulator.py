@@ -15,12 +15,16 @@ passes pi/2 by 0.07 rad per period held. Each backend's module adds its protocol
 (cia402_emulator: CiA-402 drives on SYNC; odrive_emulator: ODrive axes on their
 own clock).
 
-Past the taut-tether model's end (a slack tether, one wrapping on the hub or reeled
-in to it: where an offline run stops) the rig carries on as one whose tether was
-cut (`core.plant.Plant.cut`): the hub alone under its drive, the reel at the winch's
-rate, the load cell unloaded. The drives' protocols go on; the state log names the
-end (`slack`). Integrated on, the taut equations swing a wrapped 5 mm lab tether to
-500 rad/s and reel it in through zero length to NaN within half a second.
+Where the taut-tether equations fail (a slack tether pushing, or one reeled in to
+the hub, where the angle equation is singular) the rig carries on as one whose
+tether was cut (`core.plant.Plant.cut`): the hub alone under its drive, the reel at
+the winch's rate, the load cell unloaded; the drives' protocols go on. Reeled in on
+by the taut equations, a 5 mm lab tether reached NaN within half a second, and the
+NaN reading stopped the emulator's cycle with its watchdogs. A tether wrapping past
+91 deg, where an offline run stops, is integrated on: a few degrees onto the rim move
+its exit point by a few percent of the radius, and the stack's envelope judges the
+angle (an emulated lab deployment on a loaded host passes 91.3 deg). The state log
+names the first model end (`slack`) and the cut (`cut`).
 """
 from __future__ import annotations
 
@@ -106,10 +110,11 @@ class EmulatedPlant:
         torque, winch_rate = self.applied()
         applied = self.plant.step(self.dt, torque, winch_rate)
         self.torque = applied.torque
-        slack = self.slack is None and self.plant.slack(self.time, self.dt)
-        if slack:  # the model's end: recorded here; the stack sees an unloaded load cell
-            self.slack = slack.describe()
-            self.plant.cut()
+        end = self.plant.slack(self.time, self.dt)
+        if end:
+            self.slack = self.slack or end.describe()
+            if end.angle is None and not self.plant.severed:  # slack or reeled in
+                self.plant.cut()  # the stack sees an unloaded load cell
         self.time += self.dt
         self.last_step = time.monotonic()
 
@@ -157,7 +162,7 @@ class EmulatedPlant:
         with self.lock:
             return {"wall": time.monotonic(), "time": self.time, **self.plant.state._asdict(),
                     "tension": self.plant.measure().tension, "torque": self.torque,
-                    "slack": self.slack,
+                    "slack": self.slack, "cut": self.plant.severed,
                     **{f"{n}_state": state for n, state in self.drive_states().items()},
                     **self.counters()}
 

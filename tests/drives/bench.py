@@ -98,14 +98,16 @@ def assert_quick_stop_ramps_the_hub_and_holds_the_winch(emulator, backend, pause
 
 
 def assert_a_tether_past_the_model_leaves_the_drives_working(emulator, backend) -> None:
-    """The 5 mm lab tether reeled in at 5 cm/s wraps on the hub within 0.1 s: the
-    emulated rig carries on as a cut tether (the taut equations reached NaN in 0.4 s
+    """The 5 mm lab tether reeled in at 5 cm/s wraps on the hub and reaches it within
+    0.1 s: the emulated rig carries on as a cut tether (the taut equations reached NaN
     and stopped the emulator's cycle, its watchdogs with it), and the drives still
-    stop it: the winch at rest, the hub decelerating at quick_stop_decel."""
+    stop it: the winch at rest, the hub decelerating at quick_stop_decel (whichever
+    way it turns: the swing of a tether reeled in on the taut equations, past 91 deg,
+    may have reversed it)."""
     activate(backend)
     samples = cycle(backend, 0.4, rate=-0.05)
     truth = emulator.true_state()
-    assert "no longer describe the sling" in truth["slack"]
+    assert "no longer describe the sling" in truth["slack"] and truth["cut"]
     assert all(math.isfinite(v) for v in (*samples[-1].state, samples[-1].tension))
     assert truth["tension"] == 0.0 and 0.0 <= truth["length"] < LAB.initial_length
     backend.quick_stop()
@@ -114,8 +116,9 @@ def assert_a_tether_past_the_model_leaves_the_drives_working(emulator, backend) 
     cycle(backend, 0.5)
     after = emulator.true_state()
     assert before["length_rate"] == after["length_rate"] == 0.0
-    decel = (before["theta_dot"] - after["theta_dot"]) / (after["time"] - before["time"])
-    assert decel == pytest.approx(backend.rig.hub.quick_stop_decel, rel=0.05)
+    slowed = abs(before["theta_dot"]) - abs(after["theta_dot"])
+    assert slowed / (after["time"] - before["time"]) == pytest.approx(
+        backend.rig.hub.quick_stop_decel, rel=0.05)
 
 
 def assert_a_frozen_encoder_of_a_moving_axis_is_found(emulator, backend) -> None:

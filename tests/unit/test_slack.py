@@ -60,6 +60,11 @@ def test_a_step_that_would_reel_the_tether_in_through_the_hub_is_not_taken():
     slack = plant.slack(0.5, 0.01)
     assert slack.reeled_in and slack.tension == plant.measure().tension > 0.0
     assert slack.describe().startswith("tether reeled in to the hub within 0.01 s after t = 0.5 s")
+    # a micrometre out, swinging at 1e6 rad/s: past MAX_SUBSTEPS, refused at once
+    swinging = SlingState(0.0, 3.0, 0.3, 1e6, 1e-6, -0.05)
+    plant = Plant(setup.params, swinging)
+    plant.step(0.01, 0.0, -0.05)
+    assert plant.state == swinging and plant.slack(0.0, 0.01).reeled_in
 
 
 def test_a_cut_tether_leaves_the_hub_alone_and_the_reel_between_its_ends():
