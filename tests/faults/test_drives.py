@@ -79,9 +79,15 @@ def run_hil(rig: Path, tmp_path: Path, *args: str) -> subprocess.Popen:
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def wait_moving(emulator: Emulator, timeout: float = 60.0) -> None:
+def wait_moving(emulator: Emulator, run: subprocess.Popen, timeout: float = 60.0) -> None:
+    """Until the emulated winch reels out; a run that ended first is failed with its
+    result (an ODrive watchdog once expired before the start on a starved host)."""
     deadline = time.monotonic() + timeout
     while not any(s["length_rate"] > 0.05 for s in emulator.states()[-3:]):
+        if run.poll() is not None:
+            out, err = run.communicate()
+            pytest.fail(f"sling run ended (exit {run.returncode}) before the winch reeled "
+                        f"out: {out.strip()[-2000:]} {err.strip()[-2000:]}")
         assert time.monotonic() < deadline, "the winch never reeled out"
         time.sleep(0.1)
 
@@ -96,7 +102,7 @@ def test_a_drive_fault_trips_and_the_drives_stop_the_sling(real_bus_rig, tmp_pat
     rig, emulator = real_bus_rig
     run = run_hil(rig, tmp_path)
     try:
-        wait_moving(emulator)
+        wait_moving(emulator, run)
         injected = emulator.inject(fault)
         out, err = run.communicate(timeout=120)
     finally:
@@ -119,7 +125,7 @@ def test_bus_silence_loses_the_plant_and_the_drives_stop_by_themselves(real_bus_
     rig, emulator = real_bus_rig
     run = run_hil(rig, tmp_path)
     try:
-        wait_moving(emulator)
+        wait_moving(emulator, run)
         injected = emulator.inject("silence")
         out, err = run.communicate(timeout=120)
     finally:
@@ -180,7 +186,7 @@ def test_a_drive_node_stopped_past_the_drives_own_stop_ends_without_moving_them(
     drive = None
     try:
         drive = child(run, DRIVE.executable)
-        wait_moving(emulator)
+        wait_moving(emulator, run)
         os.kill(drive, signal.SIGSTOP)
         deadline = time.monotonic() + 10.0
         while not all(emulator.states()[-1][f"{d}_state"] in LEFT_ALONE[backend] for d in AXES):
