@@ -28,6 +28,7 @@ MAX_SUBSTEPS = 100_000
 
 # Limits that can change a command, by the bit `_limit` sets for each.
 LIMITS = ("torque_limit", "power_limit", "winch_rate_limit", "tether_length")
+REFUSED = 1 << len(LIMITS)  # `_step`'s bit for a step not taken (the tether at the hub)
 
 # The plant's working vector: the state, the two energy integrals, the command held, and
 # the lowest tension of the last step.
@@ -143,11 +144,11 @@ class Plant:
     the payload co-rotating with the hub (phi_dot = 0, L_dot = 0).
 
     A step that would take the tether to zero length (the state out of the finite
-    numbers, or its swing past MAX_SUBSTEPS) is not taken: the plant keeps the state it began in, and `slack` reports
-    the tether reeled in. A `cut` plant has lost its tether (what an emulated rig
-    carries on as past the model's end): the hub turns alone under the torque, the
-    reel runs at the winch's rate between its ends, the tether's angle stays where
-    it was, and the sensor reads no tension.
+    numbers, or its swing past MAX_SUBSTEPS) is not taken: the plant keeps the state
+    it began in, and `slack` reports the tether reeled in. A `cut` plant has lost its
+    tether (an emulated rig carries on so where the taut equations fail): the hub
+    turns alone under the torque, the reel runs at the winch's rate between its ends,
+    the tether's angle stays where it was, and the sensor reads no tension.
 
     Parameters
     ----------
@@ -249,11 +250,8 @@ class Plant:
             return self._step_severed(dt, torque, winch_rate)
         if self.docked:
             return self._step_docked(dt, torque)
-        before = self._y.copy()
         torque, winch_rate, flags = _step(self._packed, self._y, dt, torque, winch_rate)
-        if not (self._y[_L] > 0.0 and np.isfinite(self._y).all()):
-            self._y[:] = before  # the tether at the hub: past the model
-            self._reeled_in = True
+        self._reeled_in = self._reeled_in or bool(flags & REFUSED)
         return Applied(torque, winch_rate, _clamped(flags))
 
     def cut(self) -> None:
@@ -358,6 +356,7 @@ def _measure(P, y):
 
 @kernel
 def _step(P, y, dt, torque, winch_rate):
+    before = y.copy()
     torque, winch_rate, flags = _limit(P, torque, winch_rate, y[_WD], y[_L])
     y[_TORQUE], y[_TARGET], y[_TMIN] = torque, winch_rate, math.inf
     a = P[6]
@@ -373,6 +372,9 @@ def _step(P, y, dt, torque, winch_rate):
                 y[_LD] = winch_rate  # reached: remove the ramp's round-off
         if dt - ramp > 0.0:
             _run(P, y, dt - ramp, 0.0)
+    if not (y[_L] > 0.0 and np.isfinite(y).all()):  # the tether at the hub: past the model
+        y[:] = before
+        flags |= REFUSED
     return torque, winch_rate, flags
 
 
