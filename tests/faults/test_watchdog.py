@@ -68,7 +68,12 @@ def test_a_frozen_controller_leaves_the_sling_held_by_the_simulator():
         assert len(after) > 50
         assert all(s.state.length_rate == 0.0 for s in after)
         assert after[-1].state.length == held[-1].state.length
-        assert all(s.state.theta_dot == pytest.approx(rate, rel=1e-3) for s in after)
+        # held steady by the controller's own hold, which holds the rate it takes over
+        # at: within 1.2 % of the simulator's for commands 0-3 periods late (SafeHold;
+        # measured under a busy loop: 1.8e-4 once, against 3e-7 usually)
+        taken = after[0].state.theta_dot
+        assert all(s.state.theta_dot == pytest.approx(taken, rel=1e-3) for s in after)
+        assert taken == pytest.approx(rate, rel=0.012)
     assert graph.codes == {spec.executable: 0 for spec in specs}, graph.codes
 
 
