@@ -143,7 +143,8 @@ def test_a_noisy_load_cell_is_taken_for_a_slack_tether_only_where_it_can_tell(
     """The rig's load cell with 1 % of the nominal tension as rms noise (0.0198 N)
     against the 1.8 mN the tether pulls as the deployment starts. Undeclared, the
     supervisor takes that noise for a slack tether and trips at the start, and the rig
-    holds; declared in the rig file (tension.noise, which sling run passes on as the
+    holds (or the run fails, naming the drivers' hold, when a tether librating on the
+    winch's dead stop drags the hub past 1 %); declared in the rig file (tension.noise, which sling run passes on as the
     supervisor's load_cell_noise), no slack trip, and the mission runs to its end."""
     sd = 0.01 * closed_loop("lab_ideal").summary["nominal_tension_N"]
     out = subprocess.run(hil(tmp_path, "cia402", emulation={"load_cell_noise": sd},
@@ -161,7 +162,11 @@ def test_a_noisy_load_cell_is_taken_for_a_slack_tether_only_where_it_can_tell(
         if result["outcome"] == "complete":
             assert last["length"] == pytest.approx(1.0, abs=1e-6)
     else:
-        assert result["outcome"] == "tripped" and slack, why
+        assert slack and result["outcome"] in ("tripped", "failed"), why
+        if result["outcome"] == "failed":  # the drivers' own hold judged, and named: once the
+            # winch stopped dead 2 cm out, the tether librated +-88 deg and dragged the
+            # light hub 1.2 % off its held rate (SafeHold: within 1.2 %), past the 1 % check
+            assert result["error"].startswith("the motor drivers do not hold the sling"), why
         assert last["length"] < 0.5  # held early in the deployment
     assert_clean_exits(result)
     assert last["length_rate"] == 0.0 and last["torque"] == 0.0
