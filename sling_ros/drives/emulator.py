@@ -15,16 +15,17 @@ passes pi/2 by 0.07 rad per period held. Each backend's module adds its protocol
 (cia402_emulator: CiA-402 drives on SYNC; odrive_emulator: ODrive axes on their
 own clock).
 
-Where the taut-tether equations fail (a slack tether pushing, or one reeled in to
-the hub, where the angle equation is singular) the rig carries on as one whose
-tether was cut (`core.plant.Plant.cut`): the hub alone under its drive, the reel at
-the winch's rate, the load cell unloaded; the drives' protocols go on. Reeled in on
-by the taut equations, a 5 mm lab tether reached NaN within half a second, and the
-NaN reading stopped the emulator's cycle with its watchdogs. A tether wrapping past
-91 deg, where an offline run stops, is integrated on: a few degrees onto the rim move
-its exit point by a few percent of the radius, and the stack's envelope judges the
-angle (an emulated lab deployment on a loaded host passes 91.3 deg). The state log
-names the first model end (`slack`) and the cut (`cut`).
+Where the taut-tether equations have no state left (a tether reeled in to the hub,
+where the angle equation is singular) the rig carries on as one whose tether was
+cut (`core.plant.Plant.cut`): the hub alone under its drive, the reel at the
+winch's rate, the load cell unloaded; the drives' protocols go on. Reeled in on by
+the taut equations, a 5 mm lab tether reached NaN within half a second, and the NaN
+reading stopped the emulator's cycle with its watchdogs. A slack tether, or one
+wrapping past 91 deg, where an offline run stops, is integrated on, as by the
+simulator node: the stack judges the load cell and the angle (an emulated lab
+deployment on a loaded host passes 91.3 deg and dips slack for a sample). Cutting
+there read a brief dip as a tether slack for good and tripped lab runs at the start.
+The state log names the first model end (`slack`) and the cut (`cut`).
 """
 from __future__ import annotations
 
@@ -113,7 +114,7 @@ class EmulatedPlant:
         end = self.plant.slack(self.time, self.dt)
         if end:
             self.slack = self.slack or end.describe()
-            if end.angle is None and not self.plant.severed:  # slack or reeled in
+            if end.reeled_in and not self.plant.severed:
                 self.plant.cut()  # the stack sees an unloaded load cell
         self.time += self.dt
         self.last_step = time.monotonic()
