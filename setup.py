@@ -63,7 +63,8 @@ setup(
         "distributed==2026.8.0",
     ],
     extras_require={
-        "test": ["pytest==9.2.0", "pytest-timeout==2.4.0", "sympy==1.14.0",
+        "test": ["pytest==9.2.0", "pytest-timeout==2.4.0",
+                 "pytest-rerunfailures==16.7", "sympy==1.14.0",
                  "colcon-common-extensions==0.3.0", "colcon-core==0.21.3",
                  # decodes the MCAP files from their own schemas, independently of rosbags
                  "mcap-ros2-support==0.6.0"],

@@ -33,10 +33,37 @@ def sling_command(config: str, *args: str) -> list[str]:
 
 def starved(result: dict) -> bool:
     """A run's own report (`sling run --json`, or its summary.json) shows a host that
-    starved its loop: states answered late beyond 1 %, or the drives' watchdog holding."""
+    starved its loop: states answered late beyond 1 %, the drives' watchdog holding,
+    or the supervisor's own timer seeing it not run."""
     timing, drives = result.get("timing") or {}, result.get("drives") or {}
     return (timing.get("deadline_miss_fraction", 0.0) > 0.01
-            or int(drives.get("watchdog_events", 0)) > 0)
+            or int(drives.get("watchdog_events", 0)) > 0
+            or any(e["event"].startswith("supervisor stalled")
+                   for e in result.get("events") or ()))
+
+
+class HostStarved(Exception):
+    """The host starved a run before the test's subject (a fault, a signal) was
+    reached, as the run's own report shows: that run says nothing of the subject."""
+
+
+# such a run, and only such, is run again, twice at most (pytest -ra lists each rerun)
+rerun_if_starved = pytest.mark.flaky(reruns=2, only_rerun=HostStarved)
+
+
+def ended_early(run: subprocess.Popen, before: str):
+    """`sling run` ended before `before`: HostStarved if its report (stdout) shows the
+    host starved it, else the test fails; either way naming its result."""
+    out, err = run.communicate()
+    try:
+        result = json.loads(out)
+    except ValueError:
+        result = {}
+    said = (f"sling run ended (exit {run.returncode}) before {before}: "
+            f"{out.strip()[-2000:]} {err.strip()[-2000:]}")
+    if starved(result):
+        raise HostStarved(said)
+    pytest.fail(said)
 
 
 def sling_run(config: str, *args: str, timeout: float = 300.0) -> tuple[int, dict]:

@@ -20,7 +20,8 @@ from sling_ros.core.dynamics import PlantParams, SlingState, kinetic_energy
 from sling_ros.drives.rig import AXES
 from sling_ros.nodes import DRIVE
 from tests.conftest import CONFIG, mission
-from tests.processes import SLING, assert_held, child, end, explicit_domain, sling_command
+from tests.processes import (SLING, assert_held, child, end, ended_early, explicit_domain,
+                             rerun_if_starved, sling_command)
 from tests.system.test_hil import (CAN_BACKENDS, DISABLED, LEFT_ALONE, emulator_states,
                                    rig_file, wait_for_deployment)
 
@@ -80,18 +81,17 @@ def run_hil(rig: Path, tmp_path: Path, *args: str) -> subprocess.Popen:
 
 
 def wait_moving(emulator: Emulator, run: subprocess.Popen, timeout: float = 60.0) -> None:
-    """Until the emulated winch reels out; a run that ended first is failed with its
-    result (an ODrive watchdog once expired before the start on a starved host)."""
+    """Until the emulated winch reels out (an ODrive watchdog once expired before the
+    start on a starved host: the run ended first)."""
     deadline = time.monotonic() + timeout
     while not any(s["length_rate"] > 0.05 for s in emulator.states()[-3:]):
         if run.poll() is not None:
-            out, err = run.communicate()
-            pytest.fail(f"sling run ended (exit {run.returncode}) before the winch reeled "
-                        f"out: {out.strip()[-2000:]} {err.strip()[-2000:]}")
+            ended_early(run, "the winch reeled out")
         assert time.monotonic() < deadline, "the winch never reeled out"
         time.sleep(0.1)
 
 
+@rerun_if_starved
 @pytest.mark.parametrize("backend, fault, reason", [
     ("cia402", "fault hub 0x2310", "drives: hub drive in FAULT, EMCY 0x2310"),  # measured on: tripped
     ("cia402", "freeze winch", "drives: winch encoder frozen"),  # no state to trust: the plant lost
@@ -119,6 +119,7 @@ def test_a_drive_fault_trips_and_the_drives_stop_the_sling(real_bus_rig, tmp_pat
                                         "CLOSED_LOOP_CONTROL", "IDLE")
 
 
+@rerun_if_starved
 @pytest.mark.parametrize("backend", CAN_BACKENDS)  # ros2_control's controllers hold the last
 def test_bus_silence_loses_the_plant_and_the_drives_stop_by_themselves(real_bus_rig, tmp_path,
                                                                         backend):
@@ -139,6 +140,7 @@ def test_bus_silence_loses_the_plant_and_the_drives_stop_by_themselves(real_bus_
     assert after[-1].get("winch_braked", True)
 
 
+@rerun_if_starved
 @pytest.mark.parametrize("backend", CAN_BACKENDS)  # ros2_control: its mission rarely gets there
 def test_a_silent_controller_is_held_by_the_drive_node_within_its_timeout(tmp_path, backend):
     run = subprocess.Popen(
@@ -172,6 +174,7 @@ def test_a_silent_controller_is_held_by_the_drive_node_within_its_timeout(tmp_pa
                 rate=held[0]["theta_dot"], rel=0.01, least=10)
 
 
+@rerun_if_starved
 @pytest.mark.parametrize("backend", CAN_BACKENDS)
 def test_a_drive_node_stopped_past_the_drives_own_stop_ends_without_moving_them(
         real_bus_rig, tmp_path, backend):

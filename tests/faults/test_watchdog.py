@@ -12,7 +12,8 @@ import pytest
 from sling_ros.nodes import CONTROLLER, SIM, SUPERVISOR, SUPERVISOR_TIMEOUT
 from sling_ros.ros import names
 from tests.conftest import mission
-from tests.processes import assert_held, realtime_graph, starved, wait
+from tests.processes import (HostStarved, assert_held, realtime_graph, rerun_if_starved,
+                             starved, wait)
 
 FREEZE = 1.5  # s wall the controller is stopped for
 SETTLE = 0.25  # s wall after the freeze begins: the 30 ms watchdog has fired by then
@@ -77,6 +78,7 @@ def test_a_frozen_controller_leaves_the_sling_held_by_the_simulator():
     assert graph.codes == {spec.executable: 0 for spec in specs}, graph.codes
 
 
+@rerun_if_starved
 def test_a_stalled_simulator_is_not_a_silent_controller():
     """The simulator's process stopped for twice its watchdog's timeout (SIGSTOP),
     the controller alive: nothing was published that it could have answered, so
@@ -93,6 +95,7 @@ def test_a_stalled_simulator_is_not_a_silent_controller():
         simulator = graph.process(SIM)
         assert watcher.start_mission()[0]
         wait(watcher, lambda: states and states[-1][1].state.length > 0.2, 30.0, "deploying")
+        stalled_at = states[-1][1].t  # s, mission time
         simulator.send_signal(signal.SIGSTOP)
         try:
             time.sleep(stall)
@@ -102,6 +105,10 @@ def test_a_stalled_simulator_is_not_a_silent_controller():
         wait(watcher, lambda: watcher.finished, 30.0, "the supervisor's summary")
         wait(watcher, lambda: time.monotonic() > resumed + 2.5, 5.0, "the simulator's report")
         summary = watcher.summary
+        trips = [e["t_s"] for e in summary["events"] if e["event"].startswith("trip")]
+        if trips and trips[0] > stalled_at + 1.0 and starved(summary):  # (once in CI: 10 s on)
+            raise HostStarved(f"tripped {trips[0] - stalled_at:.3g} s after the stall on a "
+                              f"starved host: {summary['violations']}, {summary['timing']}")
         # the stall alone fires nothing; a host that starved the controller beyond the
         # stall's own late states can, rightly (once in CI at 37 % CPU steal), and the
         # supervisor's timing then shows it

@@ -17,8 +17,8 @@ import yaml
 
 from sling_ros.nodes import REALTIME_PRIORITY
 from tests.conftest import CONFIG, closed_loop
-from tests.processes import (assert_clean_exits, child, end, explicit_domain, scheduling,
-                             sling_command, starved)
+from tests.processes import (assert_clean_exits, child, end, ended_early, explicit_domain,
+                             rerun_if_starved, scheduling, sling_command, starved)
 
 RIGS = {"cia402": CONFIG / "drives" / "cia402_emulated.yaml",
         "odrive": CONFIG / "drives" / "odrive_emulated.yaml",
@@ -72,10 +72,8 @@ def wait_for_deployment(runs: Path, run: subprocess.Popen, timeout: float = 60.0
             if any(s["length"] > 0.1 for s in emulator_states(log.parent)):
                 return
         time.sleep(0.1)
-    if run.poll() is not None:  # it ended first: say why (its result is on stdout)
-        out, err = run.communicate()
-        pytest.fail(f"sling run ended (exit {run.returncode}) before the winch paid out 0.1 m: "
-                    f"{out.strip()[-2000:]} {err.strip()[-2000:]}")
+    if run.poll() is not None:
+        ended_early(run, "the winch paid out 0.1 m")
     pytest.fail(f"the winch did not pay out 0.1 m within {timeout:g} s")
 
 
@@ -173,6 +171,7 @@ def test_a_noisy_load_cell_is_taken_for_a_slack_tether_only_where_it_can_tell(
     assert all(last[f"{axis}_state"] in DISABLED["cia402"] for axis in ("hub", "winch"))
 
 
+@rerun_if_starved
 @pytest.mark.parametrize("backend, sig", [  # a dead driver, a frozen one, one stopped
     ("cia402", "KILL"), ("cia402", "STOP"), ("odrive", "KILL"), ("ros2_control", "INT")])
 def test_a_lost_drive_node_leaves_the_drives_stopping_by_themselves(tmp_path, backend, sig):
