@@ -12,6 +12,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -44,7 +45,12 @@ def starved(result: dict) -> bool:
 
 class HostStarved(Exception):
     """The host starved a run before the test's subject (a fault, a signal) was
-    reached, as the run's own report shows: that run says nothing of the subject."""
+    reached, as the run's own report shows: that run says nothing of the subject.
+    Also a warning, so that the suite's summary says why a test was run again."""
+
+    def __init__(self, said: str):
+        super().__init__(said)
+        warnings.warn(f"run again, the host starved the run: {said[:500]}", stacklevel=2)
 
 
 # such a run, and only such, is run again, twice at most (pytest -ra lists each rerun)

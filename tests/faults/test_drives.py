@@ -20,10 +20,10 @@ from sling_ros.core.dynamics import PlantParams, SlingState, kinetic_energy
 from sling_ros.drives.rig import AXES
 from sling_ros.nodes import DRIVE
 from tests.conftest import CONFIG, mission
-from tests.processes import (SLING, assert_held, child, end, ended_early, explicit_domain,
-                             rerun_if_starved, sling_command)
+from tests.processes import (SLING, assert_held, child, end, explicit_domain, rerun_if_starved,
+                             sling_command)
 from tests.system.test_hil import (CAN_BACKENDS, DISABLED, LEFT_ALONE, emulator_states,
-                                   rig_file, wait_for_deployment)
+                                   rig_file, run_states, wait_for_deployment)
 
 LAB = CONFIG / "lab_ideal.yaml"
 
@@ -80,17 +80,6 @@ def run_hil(rig: Path, tmp_path: Path, *args: str) -> subprocess.Popen:
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def wait_moving(emulator: Emulator, run: subprocess.Popen, timeout: float = 60.0) -> None:
-    """Until the emulated winch reels out (an ODrive watchdog once expired before the
-    start on a starved host: the run ended first)."""
-    deadline = time.monotonic() + timeout
-    while not any(s["length_rate"] > 0.05 for s in emulator.states()[-3:]):
-        if run.poll() is not None:
-            ended_early(run, "the winch reeled out")
-        assert time.monotonic() < deadline, "the winch never reeled out"
-        time.sleep(0.1)
-
-
 @rerun_if_starved
 @pytest.mark.parametrize("backend, fault, reason", [
     ("cia402", "fault hub 0x2310", "drives: hub drive in FAULT, EMCY 0x2310"),  # measured on: tripped
@@ -102,7 +91,7 @@ def test_a_drive_fault_trips_and_the_drives_stop_the_sling(real_bus_rig, tmp_pat
     rig, emulator = real_bus_rig
     run = run_hil(rig, tmp_path)
     try:
-        wait_moving(emulator, run)
+        wait_for_deployment(emulator.states, run)
         injected = emulator.inject(fault)
         out, err = run.communicate(timeout=120)
     finally:
@@ -126,7 +115,7 @@ def test_bus_silence_loses_the_plant_and_the_drives_stop_by_themselves(real_bus_
     rig, emulator = real_bus_rig
     run = run_hil(rig, tmp_path)
     try:
-        wait_moving(emulator, run)
+        wait_for_deployment(emulator.states, run)
         injected = emulator.inject("silence")
         out, err = run.communicate(timeout=120)
     finally:
@@ -153,7 +142,7 @@ def test_a_silent_controller_is_held_by_the_drive_node_within_its_timeout(tmp_pa
         controller = child(run, "sling_control_node")
         # into the deployment (on a loaded CI host the start once took longer than a fixed
         # 8 s: the controller was stopped before the mission began, and nothing moved)
-        wait_for_deployment(tmp_path / "runs", run)
+        wait_for_deployment(run_states(tmp_path / "runs"), run)
         stopped = time.monotonic()
         os.kill(controller, signal.SIGSTOP)
         out, err = run.communicate(timeout=120)
@@ -189,7 +178,7 @@ def test_a_drive_node_stopped_past_the_drives_own_stop_ends_without_moving_them(
     drive = None
     try:
         drive = child(run, DRIVE.executable)
-        wait_moving(emulator, run)
+        wait_for_deployment(emulator.states, run)
         os.kill(drive, signal.SIGSTOP)
         deadline = time.monotonic() + 10.0
         while not all(emulator.states()[-1][f"{d}_state"] in LEFT_ALONE[backend] for d in AXES):

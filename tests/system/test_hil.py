@@ -11,6 +11,7 @@ import socket
 import subprocess
 import time
 from pathlib import Path
+from typing import Callable
 
 import pytest
 import yaml
@@ -63,18 +64,25 @@ def emulator_states(run_dir: Path) -> list[dict]:
     return [json.loads(line)["state"] for line in lines if line.startswith('{"state"')]
 
 
-def wait_for_deployment(runs: Path, run: subprocess.Popen, timeout: float = 60.0) -> None:
-    """Until the emulated winch has paid out 0.1 m (start-up takes longer on a loaded
-    machine than any fixed pause)."""
+def run_states(runs: Path) -> Callable[[], list[dict]]:
+    """The logged states of the emulator that `sling run` started under `runs`."""
+    return lambda: [s for log in runs.glob("*/sling_emulator.log")
+                    for s in emulator_states(log.parent)]
+
+
+def wait_for_deployment(states: Callable[[], list[dict]], run: subprocess.Popen,
+                        timeout: float = 60.0) -> None:
+    """Until the emulated winch has paid out 0.1 m, where the lab tether pulls tens of mN
+    and no longer the 1.8 mN of its start (start-up takes longer on a loaded machine
+    than any fixed pause)."""
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and run.poll() is None:
-        for log in runs.glob("*/sling_emulator.log"):
-            if any(s["length"] > 0.1 for s in emulator_states(log.parent)):
-                return
+    while run.poll() is None:
+        if any(s["length"] > 0.1 for s in states()):
+            return
+        if time.monotonic() > deadline:
+            pytest.fail(f"the winch did not pay out 0.1 m within {timeout:g} s")
         time.sleep(0.1)
-    if run.poll() is not None:
-        ended_early(run, "the winch paid out 0.1 m")
-    pytest.fail(f"the winch did not pay out 0.1 m within {timeout:g} s")
+    ended_early(run, "the winch paid out 0.1 m")
 
 
 def hil(tmp_path: Path, backend: str, *args: str, **sections: dict) -> list[str]:
@@ -179,7 +187,7 @@ def test_a_lost_drive_node_leaves_the_drives_stopping_by_themselves(tmp_path, ba
                            text=True)
     try:
         drive = child(run, "sling_drive_node")
-        wait_for_deployment(tmp_path / "runs", run)  # the winch reeling out
+        wait_for_deployment(run_states(tmp_path / "runs"), run)
         # the loop's nodes and the emulator under SCHED_FIFO, the recorder not
         fifo = {(os.SCHED_FIFO, REALTIME_PRIORITY.default)}
         for name in ("sling_drive_node", "sling_control_node", "sling_supervisor_node", "emulate"):
