@@ -48,28 +48,30 @@ class HostStarved(Exception):
     reached, as the run's own report shows: that run says nothing of the subject.
     Also a warning, so that the suite's summary says why a test was run again."""
 
-    def __init__(self, said: str):
-        super().__init__(said)
-        warnings.warn(f"run again, the host starved the run: {said[:500]}", stacklevel=2)
+    def __init__(self, why: str):
+        super().__init__(why)
+        warnings.warn(f"run again, the host starved the run: {why}", stacklevel=2)
 
 
-# such a run, and only such, is run again, twice at most (pytest -ra lists each rerun)
+# such a run, and only such, is run again, twice at most (pytest -rR lists each rerun)
 rerun_if_starved = pytest.mark.flaky(reruns=2, only_rerun=HostStarved)
 
 
 def ended_early(run: subprocess.Popen, before: str):
     """`sling run` ended before `before`: HostStarved if its report (stdout) shows the
-    host starved it, else the test fails; either way naming its result."""
+    host starved it, else the test fails with its output."""
     out, err = run.communicate()
     try:
         result = json.loads(out)
     except ValueError:
         result = {}
-    said = (f"sling run ended (exit {run.returncode}) before {before}: "
-            f"{out.strip()[-2000:]} {err.strip()[-2000:]}")
+    said = f"sling run ended (exit {run.returncode}) before {before}"
     if starved(result):
-        raise HostStarved(said)
-    pytest.fail(said)
+        drives = result.get("drives") or {}
+        raise HostStarved(f"{said}: {result.get('outcome')}, {result.get('violations')}, "
+                          f"{result.get('error')}; timing {result.get('timing')}; drive "
+                          f"watchdog events {drives.get('watchdog_events')}")
+    pytest.fail(f"{said}: {out.strip()[-2000:]} {err.strip()[-2000:]}")
 
 
 def sling_run(config: str, *args: str, timeout: float = 300.0) -> tuple[int, dict]:
