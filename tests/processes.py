@@ -20,7 +20,7 @@ import pytest
 
 from sling_ros.launcher.processes import (DOMAINS, RunError, executable, graph_params,
                                          node_environment, ros_domain)
-from sling_ros.nodes import SIM
+from sling_ros.nodes import SIM, SUPERVISOR
 from tests.conftest import CONFIG, mission
 
 SLING = str(Path(sys.executable).parent / "sling")
@@ -35,12 +35,14 @@ def sling_command(config: str, *args: str) -> list[str]:
 def starved(result: dict) -> bool:
     """A run's own report (`sling run --json`, or its summary.json) shows a host that
     starved its loop: states answered late beyond 1 %, the drives' watchdog holding,
-    or the supervisor's own timer seeing it not run."""
+    or the supervisor's own timer seeing it not run (an event; in its log when the
+    mission never started: once as the drives lost their feedback for as long)."""
     timing, drives = result.get("timing") or {}, result.get("drives") or {}
+    stalled = "supervisor stalled: it did not run for"
     return (timing.get("deadline_miss_fraction", 0.0) > 0.01
             or int(drives.get("watchdog_events", 0)) > 0
-            or any(e["event"].startswith("supervisor stalled")
-                   for e in result.get("events") or ()))
+            or any(e["event"].startswith(stalled) for e in result.get("events") or ())
+            or stalled in (result.get("node_logs") or {}).get(SUPERVISOR.executable, ""))
 
 
 class HostStarved(Exception):

@@ -18,7 +18,7 @@ import yaml
 
 from sling_ros.core.dynamics import PlantParams, SlingState, kinetic_energy
 from sling_ros.drives.rig import AXES
-from sling_ros.nodes import DRIVE
+from sling_ros.nodes import CONTROLLER, DRIVE
 from tests.conftest import CONFIG, mission
 from tests.processes import (SLING, assert_held, child, end, explicit_domain, rerun_if_starved,
                              sling_command)
@@ -139,7 +139,7 @@ def test_a_silent_controller_is_held_by_the_drive_node_within_its_timeout(tmp_pa
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     controller = None
     try:
-        controller = child(run, "sling_control_node")
+        controller = child(run, CONTROLLER.executable)
         # into the deployment (on a loaded CI host the start once took longer than a fixed
         # 8 s: the controller was stopped before the mission began, and nothing moved)
         wait_for_deployment(run_states(tmp_path / "runs"), run)

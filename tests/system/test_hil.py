@@ -16,7 +16,7 @@ from typing import Callable
 import pytest
 import yaml
 
-from sling_ros.nodes import REALTIME_PRIORITY
+from sling_ros.nodes import CONTROLLER, DRIVE, RECORDER, REALTIME_PRIORITY, SUPERVISOR
 from tests.conftest import CONFIG, closed_loop
 from tests.processes import (assert_clean_exits, child, end, ended_early, explicit_domain,
                              rerun_if_starved, scheduling, sling_command, starved)
@@ -150,8 +150,9 @@ def test_a_noisy_load_cell_is_taken_for_a_slack_tether_only_where_it_can_tell(
     against the 1.8 mN the tether pulls as the deployment starts. Undeclared, the
     supervisor takes that noise for a slack tether and trips at the start, and the rig
     holds (or the run fails, naming the drivers' hold, when a tether librating on the
-    winch's dead stop drags the hub past 1 %); declared in the rig file (tension.noise, which sling run passes on as the
-    supervisor's load_cell_noise), no slack trip, and the mission runs to its end."""
+    winch's dead stop drags the hub past 1 %); declared in the rig file (tension.noise,
+    which sling run passes on as the supervisor's load_cell_noise), no slack trip, and
+    the mission runs to its end."""
     sd = 0.01 * closed_loop("lab_ideal").summary["nominal_tension_N"]
     out = subprocess.run(hil(tmp_path, "cia402", emulation={"load_cell_noise": sd},
                              tension={"noise": sd if declared else 0.0}),
@@ -186,13 +187,13 @@ def test_a_lost_drive_node_leaves_the_drives_stopping_by_themselves(tmp_path, ba
     run = subprocess.Popen(hil(tmp_path, backend), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                            text=True)
     try:
-        drive = child(run, "sling_drive_node")
+        drive = child(run, DRIVE.executable)
         wait_for_deployment(run_states(tmp_path / "runs"), run)
         # the loop's nodes and the emulator under SCHED_FIFO, the recorder not
         fifo = {(os.SCHED_FIFO, REALTIME_PRIORITY.default)}
-        for name in ("sling_drive_node", "sling_control_node", "sling_supervisor_node", "emulate"):
+        for name in (DRIVE.executable, CONTROLLER.executable, SUPERVISOR.executable, "emulate"):
             assert scheduling(child(run, name)) == fifo, name
-        assert scheduling(child(run, "sling_recorder_node")) == {(os.SCHED_OTHER, 0)}
+        assert scheduling(child(run, RECORDER.executable)) == {(os.SCHED_OTHER, 0)}
         subprocess.run(["kill", f"-{sig}", str(drive)], check=True)
         out, err = run.communicate(timeout=120)
     finally:
