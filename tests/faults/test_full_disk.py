@@ -42,8 +42,9 @@ def test_a_full_disk_fails_the_run_with_the_plant_safe_and_the_json_printed(tmp_
             end(run)
         assert out, err
         result = json.loads(out)
-        assert run.returncode == 5 and result["outcome"] == "failed", (result.get("error"),
-                                                                        err[-2000:])
+        assert run.returncode == 5 and result["outcome"] == "failed", (
+            result.get("outcome"), result.get("error"), result.get("violations"),
+            result.get("timing"), err[-2000:])
         assert RECORDER.executable in result["error"]  # the recorder, out of space, ended
         assert result["node_exit_codes"][RECORDER.executable] != 0
         assert result["drivers_hold"]["why_not"] is None

@@ -126,6 +126,11 @@ def test_quick_stop_ramps_the_hub_down_and_holds_the_winch_then_disable_coasts(b
 def test_the_stand_in_controllers_refuse_a_command_of_the_wrong_length(bench):
     emulator, backend = bench
     activate(backend)
+    # the stand-in's side of discovery too: a message sent before its subscription has
+    # matched the publisher is lost (once in CI)
+    hub_controller = emulator.controllers[0]
+    wait_for(lambda: hub_controller.count_publishers(backend.hub_topic) > 0, 5.0,
+             "the hub controller matching the driver")
     backend.hub_pub.publish(Float64MultiArray(data=[0.01, 0.02]))
     wait_for(lambda: emulator.true_state()["refused_commands"] == 1, 2.0, "the refusal")
     assert not emulator.moving  # nothing was applied
