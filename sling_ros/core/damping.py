@@ -291,3 +291,128 @@ def mission_reference(ms) -> AngleReference:
 def mission_gains(ms) -> Gains:
     """The damped law's gains for a `config.Mission`."""
     return Gains.of(ms.damping_bandwidth, ms.hub_radius, ms.deploy_start_rate)
+
+
+# ------------------------------------------------- the damped end of a spin at constrained power
+SETTLE_PERIODS = 1.0  # libration periods at the final state the spin's torque ramps down over
+RATE_BANDWIDTH = 0.25  # of the angle bandwidth: the slower loop that corrects the hub's rate
+
+
+def _smooth_step(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """S(x) = 10 x^3 - 15 x^4 + 6 x^5 on [0, 1] and its first two derivatives: its
+    rate and acceleration are zero at both ends."""
+    return (x ** 3 * (10.0 - 15.0 * x + 6.0 * x * x), 30.0 * x * x * (1.0 - x) ** 2,
+            60.0 * x * (1.0 - x) * (1.0 - 2.0 * x))
+
+
+@dataclass(frozen=True)
+class SettlingSpin:
+    """The damped end of a spin at constrained power: the tether brought to rest at 0
+    as the hub reaches its final rate, by the hub's torque.
+
+    At constrained power the tether's angle is what carries the motor's torque to the
+    payload: quasi-statically (r / L) w^2 sin(phi) = (1 + r / L) theta_ddot with the
+    reel at rest. An open-loop spin ends with the tether at that angle, and the torque
+    cut at the final rate sets it librating freely (0.22 deg at 20 km and 5 kW). Here
+    the hub spins at full power until `ramp_start` s, then the angle
+    is ramped to 0 over `ramp` s (`_smooth_step`), timed so that the hub reaches the
+    final rate as it ends.
+
+    Sampled on a grid (`tau` s into the spin): the reference angle (rad), its rate and
+    acceleration, and the hub rate (rad/s) that angle spins the hub to."""
+
+    r: float
+    length: float
+    tau: np.ndarray
+    phi: np.ndarray
+    phi_dot: np.ndarray
+    phi_ddot: np.ndarray
+    rate: np.ndarray
+    ramp_start: float
+
+    @property
+    def duration(self) -> float:
+        return float(self.tau[-1])
+
+    def at(self, tau: float) -> tuple[float, float, float, float]:
+        """(phi, phi_dot, phi_ddot, hub rate) of the reference `tau` s into the spin."""
+        if tau >= self.tau[-1]:
+            return 0.0, 0.0, 0.0, float(self.rate[-1])
+        i = max(int(np.searchsorted(self.tau, tau, side="right")) - 1, 0)
+        f = (tau - self.tau[i]) / (self.tau[i + 1] - self.tau[i])
+
+        def lerp(a):
+            return float(a[i] + f * (a[i + 1] - a[i]))
+        return lerp(self.phi), lerp(self.phi_dot), lerp(self.phi_ddot), lerp(self.rate)
+
+
+def settling_spin(m: float, r: float, hub_inertia: float, length: float, power: float,
+                  rate0: float, final_rate: float, ramp: float) -> SettlingSpin:
+    """The settling spin of a sling (payload m kg, hub radius r m, hub_inertia kg m^2)
+    with `length` m of tether out, from `rate0` to `final_rate` rad/s at `power` W,
+    its angle ramped down over `ramp` s.
+
+    The law's theta_ddot is ((r / L) w^2 sin(phi_r) + phi_ddot_r) / c, c = 1 + r / L.
+    At full power the rigid sling (J = I_hub + m (L + r)^2, Eq. 45) holds
+    sin(phi_r) = k / w^3, k = c L P / (r J), while w^2 = w0^2 + 2 P tau / J (Eq. 46);
+    its phi_ddot_r / c adds (phi_dot_r - phi_dot_r(0)) / c to the rate. The ramp from
+    phi_b takes 1/w down by (r / (c L)) ramp sin(phi_b) / 2 (to O(phi^3)), so it begins
+    where that lands on the final rate; a hub already past there ramps from the angle
+    that just reaches it."""
+    c, inertia = 1.0 + r / length, hub_inertia + m * (length + r) ** 2
+    push = power / inertia  # theta_ddot w at full power (rad^2/s^3)
+    k = c * length * push / r
+
+    def held(w):  # the hold's (angle, its rate) at hub rate w
+        phi = np.arcsin(np.minimum(k / w ** 3, 1.0))
+        return phi, -3.0 * k * push / (w ** 5 * np.cos(phi))
+    start = held(rate0)[1]
+
+    def short(w):  # > 0: the ramp from w would stop short of the final rate
+        return (1.0 / (w + (held(w)[1] - start) / c) - 1.0 / final_rate
+                - ramp * push / (2.0 * w ** 3))
+    if short(rate0) > 0.0:
+        w_b = brentq(short, rate0, final_rate, xtol=1e-15 * final_rate)
+        hold, sin_b = 0.5 * (w_b * w_b - rate0 * rate0) / push, k / w_b ** 3
+    else:
+        w_b, hold = rate0, 0.0
+        sin_b = 2.0 * c * length * (1.0 / rate0 - 1.0 / final_rate) / (r * ramp)
+    n = GRID if hold > 0.0 else 0  # the hold's samples (its last is the ramp's first)
+    t1 = np.linspace(0.0, hold, GRID + 1)
+    w1 = np.sqrt(rate0 * rate0 + 2.0 * push * t1)
+    phi1, phi_dot1 = held(w1)
+    phi_ddot1 = np.gradient(phi_dot1, t1) if n else phi_dot1
+    w1 = w1 + (phi_dot1 - start) / c
+    step, slope, curve = _smooth_step(_S)
+    phi_b = math.asin(min(sin_b, 1.0))
+    phi2, phi_dot2 = phi_b * (1.0 - step), -phi_b / ramp * slope
+    inverse = 1.0 / w1[-1] - r / (c * length) * _trapezoid(np.sin(phi2), ramp / GRID)
+
+    def joined(hold_part, ramp_part):
+        return np.concatenate((hold_part[:n], ramp_part))
+    return SettlingSpin(r, length, joined(t1, hold + _S * ramp), joined(phi1, phi2),
+                        joined(phi_dot1, phi_dot2), joined(phi_ddot1, -phi_b / ramp ** 2 * curve),
+                        joined(w1, 1.0 / inverse + phi_dot2 / c), hold)
+
+
+def settling_accel(ref: SettlingSpin, bandwidth: float, tau: float, s, lead: float = 0.0
+                   ) -> float:
+    """The hub acceleration (rad/s^2) of the settling spin `tau` s into it, in the
+    measured state `s` (the reel at rest), evaluated `lead` s ahead (as `damped_rate`).
+
+    Corrected Eq. 36a with L_dot = 0 is affine in theta_ddot,
+    phi_ddot = (1 + r cos(phi) / L) theta_ddot - (r / L) w^2 sin(phi), so
+    theta_ddot = (v + (r / L) w^2 sin(phi)) / (1 + r cos(phi) / L) gives phi_ddot = v,
+    v the critically damped tracking of the reference angle at `bandwidth`, around a
+    set point that a slower loop (RATE_BANDWIDTH of it) moves to bring the hub's rate
+    onto the reference's: quasi-statically a rate error closes through
+    d(w)/dt = (r / (c L)) w^2 d(phi)."""
+    phi_r, phi_dot_r, phi_ddot_r, rate_r = ref.at(tau + lead)
+    phi = s.phi + lead * s.phi_dot
+    phi_dot = s.phi_dot + lead * phi_ddot_r
+    r, length, w = ref.r, s.length, s.theta_dot
+    c = 1.0 + r * math.cos(phi) / length
+    gain = RATE_BANDWIDTH * bandwidth * c * length / (r * w * w)
+    target = phi_r + gain * (rate_r - w)
+    v = phi_ddot_r - 2.0 * bandwidth * (phi_dot - phi_dot_r) - bandwidth ** 2 * (phi - target)
+    return (v + r / length * w * w * math.sin(phi)) / c

@@ -17,14 +17,14 @@ from typing import Callable, NamedTuple
 
 from . import laws
 from .config import MAX_STEPS, Mission
-from .damping import damped_rate, mission_gains
+from .damping import SETTLE_PERIODS, damped_rate, mission_gains, settling_accel, settling_spin
 from .dynamics import PlantParams, SlingState, kinetic_energy
 from .errors import ConfigError
 from .planner import Plan, control_i_deployment_time, plan
 from .plant import Plant
 from .schema import fmt
 from .timebase import run_time_limit
-from .vocabulary import (ABORTED, COMPLETE, DEPLOY_SCHEDULED, DEPLOYMENT, FINAL_SPIN,
+from .vocabulary import (ABORTED, COMPLETE, DEPLOY_DAMPED, DEPLOY_SCHEDULED, DEPLOYMENT, FINAL_SPIN,
                          INITIAL_SPIN, SPIN_DOCKED)
 
 LENGTH_TOL = 1e-9  # deployment ends within this fraction of final_length
@@ -55,6 +55,14 @@ class HubPower:
 
     power: float
     cap: float = math.inf
+
+
+@dataclass(frozen=True)
+class HubFeedback:
+    """A hub acceleration (rad/s^2) computed from the measured state: a(tau, state),
+    realised by inverse dynamics (the motor's limits bound it)."""
+
+    accel: Callable[[float, SlingState], float]
 
 
 # ---------------------------------------------------------------- winch laws
@@ -125,7 +133,7 @@ NEVER = End(End.NEVER)
 @dataclass(frozen=True)
 class Phase:
     name: str
-    hub: HubProfile | HubPower
+    hub: HubProfile | HubPower | HubFeedback
     winch: WinchSchedule | WinchFeedback
     end: End
     nominal_angle: Callable[[float, SlingState], float]  # reference phi (rad)
@@ -257,6 +265,15 @@ def build_phases(ms: Mission, pl: Plan, sampled: bool = True) -> tuple[PhaseFact
                    else End(End.RATE, wf))
             return Phase(FINAL_SPIN, hub, _hold(lf), end,
                          lambda tau, s: laws.control_iii_angle(r, lf, a, hub.rate(tau)))
+
+        if ms.deploy_law == DEPLOY_DAMPED:  # the torque ramped down to leave no libration
+            ref = settling_spin(m, r, ms.hub_inertia, lf, power, s0.theta_dot, wf,
+                                SETTLE_PERIODS * ms.libration_period)
+
+            def accel(tau, s):
+                return settling_accel(ref, ms.damping_bandwidth, tau, s, lead)
+            return Phase(FINAL_SPIN, HubFeedback(accel), _hold(lf), End(End.TIME, ref.duration),
+                         lambda tau, s: ref.at(tau)[0])
 
         def angle(tau, s):  # Eq. 16 at the Eq. 44 acceleration of the moment
             inertia = laws.system_inertia(ms.hub_inertia, m, r, lf, s.phi)

@@ -23,7 +23,7 @@ from .controller import MissionController
 from .dynamics import (PlantParams, SlingState, accelerations, hub_swing_frequency,
                        hub_torque_for, kinetic_energy, tension)
 from .errors import SlingError
-from .phases import (HubProfile, MissionSetup, Phase, WinchSchedule, build_phases, hold_phase,
+from .phases import (HubFeedback, HubProfile, MissionSetup, Phase, WinchSchedule, build_phases, hold_phase,
                      prepare)
 from .plant import WRAP_ANGLE, Slack, limit
 from .planner import Plan
@@ -180,6 +180,8 @@ def _continuous_rhs(params: PlantParams, ph: Phase, t_start: float, period: floa
         if isinstance(ph.hub, HubProfile):  # the profile, and a rate error decaying at 1/period
             correction = (ph.hub.rate(tau) - s.theta_dot) / period
             torque = hub_torque_for(params, s, ph.hub.accel(tau) + correction, lacc)
+        elif isinstance(ph.hub, HubFeedback):
+            torque = hub_torque_for(params, s, ph.hub.accel(tau, s), lacc)
         else:
             torque = ph.hub.power / s.theta_dot
         torque = limit(params, torque, 0.0, s.theta_dot, s.length).torque

@@ -83,6 +83,20 @@ def test_lockstep_damped_deployment():
     assert offline["peak_tension_N"] <= 1.05 * offline["nominal_tension_N"]
 
 
+def test_lockstep_damped_at_constrained_power():
+    """The settling spin (core/damping.py) through the ROS graph, on a 2 km tether at
+    5 kW: the controller turns the tether angle into hub torque as offline, and the
+    tether ends at a tenth of the open loop's libration."""
+    short = {"final_length": 2000.0}
+    code, result = sling_run("paper_fig5", "--set", "deploy_law=damped",
+                             "--set", "final_length=2000")
+    assert code == 0 and result["outcome"] == "complete"
+    assert [p["name"] for p in result["phases"]][-1] == "final_spin"
+    assert_same_as_offline(result, "paper_fig5", deploy_law="damped", **short)
+    assert result["steps"] == closed_loop("paper_fig5", deploy_law="damped", **short).steps
+    assert result["final_hub_rate_rad_s"] == pytest.approx(0.05, rel=1e-3)
+
+
 def test_lockstep_power_constrained_fig6():
     code, result = sling_run("paper_fig6", timeout=400.0)
     assert code == 0 and result["outcome"] == "complete"

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from sling_ros.core.config import ConfigError
-from sling_ros.core.damping import STOP_ANGLE, damped_rate, mission_gains, mission_reference
+from sling_ros.core.damping import (SETTLE_PERIODS, STOP_ANGLE, damped_rate, mission_gains,
+                                    mission_reference, settling_spin)
 from sling_ros.core.dynamics import PlantParams, SlingState, accelerations, hub_torque_for
 from sling_ros.core.errors import InfeasibleError
 from sling_ros.core.phases import prepare
@@ -140,7 +141,6 @@ def test_scenario_b_deploys_damped_then_spins_up():
 
 
 @pytest.mark.parametrize("overrides,words", [
-    ({"power_limit": 5000.0}, ["deploy_law = damped", "power_limit = 5000 W"]),
     ({"scenario": "C", "deploy_end_rate": 0.04, "deploy_start_rate": 0.02},
      ["deploy_law = damped", "scenario C"]),
     ({"beta": 0.5}, ["beta = 0.5", "beta must be 0"]),
@@ -180,3 +180,53 @@ def test_the_open_loop_at_constrained_power_is_already_as_short_as_its_energy_al
     assert s["tether_braking_energy_J"] == pytest.approx(stored, rel=1e-4)  # to O(phi^2)
     after = np.abs(series["phi"][end:])
     assert math.radians(0.2) < after.max() < math.radians(0.25)
+
+
+# ------------------------------------------------ constrained power: the settling spin
+def after_mission(run) -> np.ndarray:
+    """The tether angle (rad) from the mission's end on (the hub held at its rate)."""
+    return run.series["phi"][run.series["t"] >= run.summary["mission_time_s"]]
+
+
+@pytest.mark.parametrize("name", ["paper_fig5", "paper_fig6"])
+def test_at_constrained_power_the_damped_law_leaves_the_tether_at_rest(name):
+    """The open loop ends with the torque cut at the final rate and the tether left
+    librating at its power-limited angle (0.22 deg); the damped law's final spin ramps
+    the torque down by the tether angle's closed loop, and ends on the final state."""
+    free = simulate(mission(name, deploy_law="measured"), extend=2000.0)
+    run = simulate(mission(name, **DAMPED), extend=2000.0)
+    ms, sm = run.mission, run.summary
+    assert sm["completed"] and sm["final_length_m"] == pytest.approx(ms.final_length)
+    assert sm["final_hub_rate_rad_s"] == pytest.approx(ms.final_rate, rel=3e-4)
+    left, free_left = np.abs(after_mission(run)).max(), np.abs(after_mission(free)).max()
+    assert free_left > math.radians(0.2)
+    assert left < 0.35 * free_left and left < math.radians(0.1)  # at the 5 s period
+    assert sm["peak_tension_N"] <= 1.001 * sm["nominal_tension_N"]
+    # the same deployment as the open loop, then full power but for about half the ramp
+    assert run.transitions[2][1] == free.transitions[2][1]  # (the entry after the deployment)
+    ramp = SETTLE_PERIODS * ms.libration_period
+    unused = sm["mission_time_s"] - sm["input_energy_J"] / ms.power_limit
+    assert 0.3 * ramp < unused < 0.6 * ramp
+
+
+@pytest.mark.parametrize("name", ["paper_fig5", "paper_fig6"])
+def test_the_settling_spin_converges_to_its_continuous_reference(name):
+    """Left to itself the law brings the tether to rest (the continuous reference); the
+    sampled law's residual libration falls with the square of the period."""
+    cont = simulate_continuous(mission(name, **DAMPED), extend=2000.0)
+    assert cont.summary["completed"]
+    assert np.abs(after_mission(cont)).max() < math.radians(0.005)
+    left = [np.abs(after_mission(simulate(mission(name, control_period=h, **DAMPED),
+                                          extend=2000.0))).max() for h in (5.0, 2.5, 1.25)]
+    assert left[0] > 3.0 * left[1] > 3.0 * left[2]
+
+
+def test_the_settling_reference_lands_on_the_final_rate_at_rest():
+    for rate0 in (0.0216, 0.049731, 0.04999):  # a long hold, a short one, none
+        ref = settling_spin(1000.0, 500.0, 2.5e8, 20000.0, 5000.0, rate0, 0.05, 795.0)
+        assert ref.rate[0] == pytest.approx(rate0, rel=1e-12)
+        assert ref.rate[-1] == pytest.approx(0.05, rel=1e-8)
+        assert ref.phi[-1] == ref.phi_dot[-1] == ref.phi_ddot[-1] == 0.0
+        assert ref.duration == pytest.approx(ref.ramp_start + 795.0)
+        assert (ref.ramp_start > 0.0) == (rate0 < 0.0499)
+        assert np.all(np.diff(ref.rate) > 0.0)  # the hub only speeds up
