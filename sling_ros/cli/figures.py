@@ -14,9 +14,10 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from ..core.study import key_kind, key_unit  # noqa: E402
 
-from ..core.vocabulary import DEPLOYMENT, FINAL_SPIN, INITIAL_SPIN  # noqa: E402
+from ..core.vocabulary import DEPLOYMENT, FINAL_SPIN, INITIAL_SPIN, SETTLING  # noqa: E402
 
-PHASE_COLOURS = {INITIAL_SPIN: "#f2e6d9", DEPLOYMENT: "#dcebf7", FINAL_SPIN: "#e3f2dc"}
+PHASE_COLOURS = {INITIAL_SPIN: "#f2e6d9", DEPLOYMENT: "#dcebf7", FINAL_SPIN: "#e3f2dc",
+                 SETTLING: "#efe3f2"}
 
 
 def _time_axis(t: np.ndarray) -> tuple[np.ndarray, str]:

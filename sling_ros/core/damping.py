@@ -294,7 +294,8 @@ def mission_gains(ms) -> Gains:
 
 
 # ------------------------------------------------- the damped end of a spin at constrained power
-SETTLE_PERIODS = 1.0  # libration periods at the final state the spin's torque ramps down over
+SETTLE_PERIODS = 1.0  # libration periods at the final state the settling ramp lasts, at least
+LONGEST_SETTLE = 4.0  # of that: the longest ramp a small measured angle is given
 RATE_BANDWIDTH = 0.25  # of the angle bandwidth: the slower loop that corrects the hub's rate
 
 
@@ -305,21 +306,23 @@ def _smooth_step(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             60.0 * x * (1.0 - x) * (1.0 - 2.0 * x))
 
 
+_STEP, _SLOPE, _CURVE = _smooth_step(_S)
+
+
 @dataclass(frozen=True)
-class SettlingSpin:
-    """The damped end of a spin at constrained power: the tether brought to rest at 0
-    as the hub reaches its final rate, by the hub's torque.
+class SettlingRamp:
+    """The damped end of a spin at constrained power: the tether angle ramped from
+    `phi[0]` to 0 as the hub reaches its final rate, by the hub's torque.
 
     At constrained power the tether's angle is what carries the motor's torque to the
-    payload: quasi-statically (r / L) w^2 sin(phi) = (1 + r / L) theta_ddot with the
-    reel at rest. An open-loop spin ends with the tether at that angle, and the torque
-    cut at the final rate sets it librating freely (0.22 deg at 20 km and 5 kW). Here
-    the hub spins at full power until `ramp_start` s, then the angle
-    is ramped to 0 over `ramp` s (`_smooth_step`), timed so that the hub reaches the
-    final rate as it ends.
-
-    Sampled on a grid (`tau` s into the spin): the reference angle (rad), its rate and
-    acceleration, and the hub rate (rad/s) that angle spins the hub to."""
+    payload: with the reel at rest, corrected Eq. 36a is
+    phi_ddot = c theta_ddot - (r / L) w^2 sin(phi), c = 1 + r cos(phi) / L, so a hub at
+    full power holds the tether at sin(phi) ~ c L theta_ddot / (r w^2), and the
+    torque cut at the final rate leaves it librating there (0.22 deg at 20 km and
+    5 kW). Sampled on a grid over the ramp (`tau` s into it): the reference angle
+    (rad), its rate and acceleration, and the hub rate (rad/s) that angle spins the
+    hub to: d(1/w)/dt = -(r / (c L)) sin(phi), plus phi_dot / c (the law's
+    theta_ddot carries phi_ddot / c). Kinematics only: no mass or inertia enters."""
 
     r: float
     length: float
@@ -328,17 +331,16 @@ class SettlingSpin:
     phi_dot: np.ndarray
     phi_ddot: np.ndarray
     rate: np.ndarray
-    ramp_start: float
 
     @property
     def duration(self) -> float:
         return float(self.tau[-1])
 
     def at(self, tau: float) -> tuple[float, float, float, float]:
-        """(phi, phi_dot, phi_ddot, hub rate) of the reference `tau` s into the spin."""
+        """(phi, phi_dot, phi_ddot, hub rate) of the reference `tau` s into the ramp."""
         if tau >= self.tau[-1]:
             return 0.0, 0.0, 0.0, float(self.rate[-1])
-        i = max(int(np.searchsorted(self.tau, tau, side="right")) - 1, 0)
+        i = min(max(int(tau / self.tau[-1] * GRID), 0), GRID - 1)
         f = (tau - self.tau[i]) / (self.tau[i + 1] - self.tau[i])
 
         def lerp(a):
@@ -346,58 +348,64 @@ class SettlingSpin:
         return lerp(self.phi), lerp(self.phi_dot), lerp(self.phi_ddot), lerp(self.rate)
 
 
-def settling_spin(m: float, r: float, hub_inertia: float, length: float, power: float,
-                  rate0: float, final_rate: float, ramp: float) -> SettlingSpin:
-    """The settling spin of a sling (payload m kg, hub radius r m, hub_inertia kg m^2)
-    with `length` m of tether out, from `rate0` to `final_rate` rad/s at `power` W,
-    its angle ramped down over `ramp` s.
+def _ramped_turn(c: float, r: float, length: float, phi_b: float) -> float:
+    """How far (in 1/w, s/rad) the ramp from phi_b takes the hub per second of it:
+    (r / (c L)) times the mean of sin(phi_b (1 - S))."""
+    return r / (c * length) * float(_trapezoid(np.sin(phi_b * (1.0 - _STEP)), 1.0 / GRID)[-1])
 
-    The law's theta_ddot is ((r / L) w^2 sin(phi_r) + phi_ddot_r) / c, c = 1 + r / L.
-    At full power the rigid sling (J = I_hub + m (L + r)^2, Eq. 45) holds
-    sin(phi_r) = k / w^3, k = c L P / (r J), while w^2 = w0^2 + 2 P tau / J (Eq. 46);
-    its phi_ddot_r / c adds (phi_dot_r - phi_dot_r(0)) / c to the rate. The ramp from
-    phi_b takes 1/w down by (r / (c L)) ramp sin(phi_b) / 2 (to O(phi^3)), so it begins
-    where that lands on the final rate; a hub already past there ramps from the angle
-    that just reaches it."""
+
+def settling_ramp(r: float, length: float, rate0: float, phi0: float, final_rate: float,
+                  shortest: float) -> SettlingRamp:
+    """The ramp from the measured state (hub at `rate0` rad/s, tether at `phi0` rad,
+    `length` m out, hub radius r m) that lands on `final_rate`, lasting at least
+    `shortest` s.
+
+    It starts from the measured angle if that angle ramped over `shortest` s or
+    more (up to LONGEST_SETTLE times it) lands on the final rate; a hub too close to
+    its final rate to take that angle down in `shortest` s ramps from the smaller
+    angle that does (the loop's first seconds bring the tether to it), and a
+    smaller angle still gets the longest ramp."""
+    c = 1.0 + r / length
+    gap = max(1.0 / rate0 - 1.0 / final_rate, 0.0)
+
+    def angle_for(duration):  # the starting angle whose ramp of `duration` closes the gap
+        if gap == 0.0:
+            return 0.0
+        if duration * _ramped_turn(c, r, length, 0.5 * math.pi) <= gap:
+            return 0.5 * math.pi
+        return brentq(lambda phi: duration * _ramped_turn(c, r, length, phi) - gap,
+                      0.0, 0.5 * math.pi, xtol=1e-15)
+    phi_b = min(max(phi0, angle_for(LONGEST_SETTLE * shortest)), angle_for(shortest))
+    duration = gap / _ramped_turn(c, r, length, phi_b) if phi_b > 0.0 else shortest
+    tau = _S * duration
+    phi = phi_b * (1.0 - _STEP)
+    phi_dot = -phi_b / duration * _SLOPE
+    inverse = 1.0 / rate0 - r / (c * length) * _trapezoid(np.sin(phi), duration / GRID)
+    return SettlingRamp(r, length, tau, phi, phi_dot, -phi_b / duration ** 2 * _CURVE,
+                        1.0 / inverse + phi_dot / c)
+
+
+def settling_start_rate(m: float, r: float, hub_inertia: float, length: float, power: float,
+                        final_rate: float, shortest: float) -> float:
+    """The hub rate (rad/s) at which a spin at full power (W) should hand over to the
+    settling ramp of `shortest` s, for a sling of payload m kg, hub radius r m and
+    hub_inertia kg m^2 with `length` m out: where the ramp from the quasi-static angle
+    of full power, sin(phi) = c L P / (r J w^3) with J = I_hub + m (L + r)^2 (Eq. 45),
+    lands on the final rate. The ramp itself starts from the angle measured there."""
     c, inertia = 1.0 + r / length, hub_inertia + m * (length + r) ** 2
-    push = power / inertia  # theta_ddot w at full power (rad^2/s^3)
-    k = c * length * push / r
 
-    def held(w):  # the hold's (angle, its rate) at hub rate w
-        phi = np.arcsin(np.minimum(k / w ** 3, 1.0))
-        return phi, -3.0 * k * push / (w ** 5 * np.cos(phi))
-    start = held(rate0)[1]
-
-    def short(w):  # > 0: the ramp from w would stop short of the final rate
-        return (1.0 / (w + (held(w)[1] - start) / c) - 1.0 / final_rate
-                - ramp * push / (2.0 * w ** 3))
-    if short(rate0) > 0.0:
-        w_b = brentq(short, rate0, final_rate, xtol=1e-15 * final_rate)
-        hold, sin_b = 0.5 * (w_b * w_b - rate0 * rate0) / push, k / w_b ** 3
-    else:
-        w_b, hold = rate0, 0.0
-        sin_b = 2.0 * c * length * (1.0 / rate0 - 1.0 / final_rate) / (r * ramp)
-    n = GRID if hold > 0.0 else 0  # the hold's samples (its last is the ramp's first)
-    t1 = np.linspace(0.0, hold, GRID + 1)
-    w1 = np.sqrt(rate0 * rate0 + 2.0 * push * t1)
-    phi1, phi_dot1 = held(w1)
-    phi_ddot1 = np.gradient(phi_dot1, t1) if n else phi_dot1
-    w1 = w1 + (phi_dot1 - start) / c
-    step, slope, curve = _smooth_step(_S)
-    phi_b = math.asin(min(sin_b, 1.0))
-    phi2, phi_dot2 = phi_b * (1.0 - step), -phi_b / ramp * slope
-    inverse = 1.0 / w1[-1] - r / (c * length) * _trapezoid(np.sin(phi2), ramp / GRID)
-
-    def joined(hold_part, ramp_part):
-        return np.concatenate((hold_part[:n], ramp_part))
-    return SettlingSpin(r, length, joined(t1, hold + _S * ramp), joined(phi1, phi2),
-                        joined(phi_dot1, phi_dot2), joined(phi_ddot1, -phi_b / ramp ** 2 * curve),
-                        joined(w1, 1.0 / inverse + phi_dot2 / c), hold)
+    def short(w):  # > 0: the ramp from w stops short of the final rate
+        phi = math.asin(min(c * length * power / (r * inertia * w ** 3), 1.0))
+        return 1.0 / w - 1.0 / final_rate - shortest * _ramped_turn(c, r, length, phi)
+    low = 0.5 * final_rate
+    while short(low) < 0.0:
+        low *= 0.5
+    return brentq(short, low, final_rate, xtol=1e-15 * final_rate)
 
 
-def settling_accel(ref: SettlingSpin, bandwidth: float, tau: float, s, lead: float = 0.0
+def settling_accel(ref: SettlingRamp, bandwidth: float, tau: float, s, lead: float = 0.0
                    ) -> float:
-    """The hub acceleration (rad/s^2) of the settling spin `tau` s into it, in the
+    """The hub acceleration (rad/s^2) of the settling ramp `tau` s into it, in the
     measured state `s` (the reel at rest), evaluated `lead` s ahead (as `damped_rate`).
 
     Corrected Eq. 36a with L_dot = 0 is affine in theta_ddot,

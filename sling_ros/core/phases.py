@@ -17,15 +17,15 @@ from typing import Callable, NamedTuple
 
 from . import laws
 from .config import MAX_STEPS, Mission
-from .damping import SETTLE_PERIODS, damped_rate, mission_gains, settling_accel, settling_spin
+from .damping import SETTLE_PERIODS, damped_rate, mission_gains, settling_accel, settling_ramp
 from .dynamics import PlantParams, SlingState, kinetic_energy
 from .errors import ConfigError
 from .planner import Plan, control_i_deployment_time, plan
 from .plant import Plant
 from .schema import fmt
 from .timebase import run_time_limit
-from .vocabulary import (ABORTED, COMPLETE, DEPLOY_DAMPED, DEPLOY_SCHEDULED, DEPLOYMENT, FINAL_SPIN,
-                         INITIAL_SPIN, SPIN_DOCKED)
+from .vocabulary import (ABORTED, COMPLETE, DEPLOY_SCHEDULED, DEPLOYMENT, FINAL_SPIN, INITIAL_SPIN,
+                         SETTLING, SPIN_DOCKED)
 
 LENGTH_TOL = 1e-9  # deployment ends within this fraction of final_length
 RATE_TOL = 1e-6  # a rate-ended phase ends within this fraction of its target rate
@@ -266,23 +266,26 @@ def build_phases(ms: Mission, pl: Plan, sampled: bool = True) -> tuple[PhaseFact
             return Phase(FINAL_SPIN, hub, _hold(lf), end,
                          lambda tau, s: laws.control_iii_angle(r, lf, a, hub.rate(tau)))
 
-        if ms.deploy_law == DEPLOY_DAMPED:  # the torque ramped down to leave no libration
-            ref = settling_spin(m, r, ms.hub_inertia, lf, power, s0.theta_dot, wf,
-                                SETTLE_PERIODS * ms.libration_period)
-
-            def accel(tau, s):
-                return settling_accel(ref, ms.damping_bandwidth, tau, s, lead)
-            return Phase(FINAL_SPIN, HubFeedback(accel), _hold(lf), End(End.TIME, ref.duration),
-                         lambda tau, s: ref.at(tau)[0])
-
         def angle(tau, s):  # Eq. 16 at the Eq. 44 acceleration of the moment
             inertia = laws.system_inertia(ms.hub_inertia, m, r, lf, s.phi)
             return laws.control_iii_angle(r, lf, power / (inertia * s.theta_dot), s.theta_dot)
-        return Phase(FINAL_SPIN, HubPower(power, wf), _hold(lf), End(End.RATE, wf), angle)
+        # (the damped law hands over to its settling ramp on the way)
+        end = End(End.RATE, pl.extras["settling_start_rate_rad_s"] if ms.settling_spin else wf)
+        return Phase(FINAL_SPIN, HubPower(power, wf), _hold(lf), end, angle)
+
+    def settling(t0, s0):  # the torque ramped down from where the final spin left the tether
+        ref = settling_ramp(r, lf, s0.theta_dot, s0.phi, wf, SETTLE_PERIODS * ms.libration_period)
+
+        def accel(tau, s):
+            return settling_accel(ref, ms.damping_bandwidth, tau, s, lead)
+        return Phase(SETTLING, HubFeedback(accel), _hold(lf), End(End.TIME, ref.duration),
+                     lambda tau, s: ref.at(tau)[0])
 
     phases = [initial_spin, deployment]
     if ms.has_final_spin:
         phases.append(final_spin)
+    if ms.settling_spin:
+        phases.append(settling)
     return tuple(phases)
 
 

@@ -16,9 +16,9 @@ from scipy.optimize import brentq
 
 from . import laws
 from .config import Mission, final_spin_accel_bound
-from .damping import SETTLE_PERIODS, AngleReference, mission_reference, settling_spin
+from .damping import SETTLE_PERIODS, AngleReference, mission_reference, settling_start_rate
 from .errors import InfeasibleError
-from .vocabulary import DEPLOY_DAMPED, DEPLOYMENT, FINAL_SPIN, INITIAL_SPIN
+from .vocabulary import DEPLOY_DAMPED, DEPLOYMENT, FINAL_SPIN, INITIAL_SPIN, SETTLING
 
 
 @dataclass(frozen=True)
@@ -229,11 +229,16 @@ def plan(ms: Mission) -> Plan:
         full = laws.system_inertia(ms.hub_inertia, m, r, lf, 0.0)
         fs_accel = power / (full * w1)  # Eq. 44 at the start of the final spin
         t_fs = 0.5 * full * (wf * wf - w1 * w1) / power  # Eq. 46 (Eq. 52 with full inertia)
-        if ms.settling_spin:  # from the planned end rate (a run's hub may end below it)
-            t_fs = settling_spin(m, r, ms.hub_inertia, lf, power, w1, wf,
-                                 SETTLE_PERIODS * ms.libration_period).duration
+        if ms.settling_spin:  # at full power to where the settling ramp takes over
+            w_s = settling_start_rate(m, r, ms.hub_inertia, lf, power, wf,
+                                      SETTLE_PERIODS * ms.libration_period)
+            extras["settling_start_rate_rad_s"] = w_s
+            t_fs = 0.5 * full * max(w_s * w_s - w1 * w1, 0.0) / power
     phases = [PhasePlan(INITIAL_SPIN, 0.0, t_spin), PhasePlan(DEPLOYMENT, t_spin, t_dep)]
     if ms.has_final_spin:
         phases.append(PhasePlan(FINAL_SPIN, t_spin + t_dep, t_fs))
+    if ms.settling_spin:  # (the run sizes its ramp on the angle it measures there)
+        phases.append(PhasePlan(SETTLING, t_spin + t_dep + t_fs,
+                                SETTLE_PERIODS * ms.libration_period))
     return Plan(tuple(phases), alpha, fs_accel, final_spin_accel_bound(r, lf, w1),
                 m * wf * wf * (lf + r), extras, damped)

@@ -4,10 +4,11 @@ ROS glue, CLI) and every message that carries one of them uses these constants."
 
 # Mission phases, in order; `COMPLETE` holds the final rate and length after the last.
 INITIAL_SPIN, DEPLOYMENT, FINAL_SPIN = "initial_spin", "deployment", "final_spin"
+SETTLING = "settling"  # the damped law at constrained power: the torque ramped down
 COMPLETE = "complete"
 ABORTED = "aborted"  # after an abort: the safe hold, for good
 WAITING = "waiting"  # the controller's phase before the mission is started
-PHASES = (INITIAL_SPIN, DEPLOYMENT, FINAL_SPIN, COMPLETE)  # index = the series' "phase" column
+PHASES = (INITIAL_SPIN, DEPLOYMENT, FINAL_SPIN, SETTLING, COMPLETE)  # index = the series' "phase" column
 
 # Scenarios of the paper's Table 1 and the deployment laws: the paper's constrained-power
 # laws (Eq. 7 on the measured state, L(t) of Eq. 41) and the closed-loop damped one.

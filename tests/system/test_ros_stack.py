@@ -91,7 +91,7 @@ def test_lockstep_damped_at_constrained_power():
     code, result = sling_run("paper_fig5", "--set", "deploy_law=damped",
                              "--set", "final_length=2000")
     assert code == 0 and result["outcome"] == "complete"
-    assert [p["name"] for p in result["phases"]][-1] == "final_spin"
+    assert [p["name"] for p in result["phases"]][-2:] == ["final_spin", "settling"]
     assert_same_as_offline(result, "paper_fig5", deploy_law="damped", **short)
     assert result["steps"] == closed_loop("paper_fig5", deploy_law="damped", **short).steps
     assert result["final_hub_rate_rad_s"] == pytest.approx(0.05, rel=1e-3)

@@ -9,7 +9,7 @@ import pytest
 
 from sling_ros.core.config import ConfigError
 from sling_ros.core.damping import (SETTLE_PERIODS, STOP_ANGLE, damped_rate, mission_gains,
-                                    mission_reference, settling_spin)
+                                    mission_reference, settling_ramp, settling_start_rate)
 from sling_ros.core.dynamics import PlantParams, SlingState, accelerations, hub_torque_for
 from sling_ros.core.errors import InfeasibleError
 from sling_ros.core.phases import prepare
@@ -221,12 +221,23 @@ def test_the_settling_spin_converges_to_its_continuous_reference(name):
     assert left[0] > 3.0 * left[1] > 3.0 * left[2]
 
 
-def test_the_settling_reference_lands_on_the_final_rate_at_rest():
-    for rate0 in (0.0216, 0.049731, 0.04999):  # a long hold, a short one, none
-        ref = settling_spin(1000.0, 500.0, 2.5e8, 20000.0, 5000.0, rate0, 0.05, 795.0)
+def test_the_settling_ramp_lands_on_the_final_rate_at_rest():
+    """From the angle the full-power spin holds at its hand-over rate the ramp lasts the
+    period it was planned for; from a hub nearer its final rate it starts from a
+    smaller angle; a smaller measured angle ramps for longer. Each ends at rest on
+    the final rate."""
+    m, r, inertia, lf, power, wf, period = 1000.0, 500.0, 2.5e8, 20000.0, 5000.0, 0.05, 795.0
+    w_b = settling_start_rate(m, r, inertia, lf, power, wf, period)
+    c, whole = 1.0 + r / lf, inertia + m * (lf + r) ** 2
+    held = math.asin(c * lf * power / (r * whole * w_b ** 3))  # sin(phi) = c L P / (r J w^3)
+    planned = settling_ramp(r, lf, w_b, held, wf, period)
+    assert planned.duration == pytest.approx(period, rel=1e-9) and planned.phi[0] == held
+    near = settling_ramp(r, lf, 0.5 * (w_b + wf), held, wf, period)
+    assert near.duration == pytest.approx(period) and near.phi[0] < held
+    small = settling_ramp(r, lf, w_b, 0.5 * held, wf, period)
+    assert small.duration == pytest.approx(2.0 * period, rel=1e-3) and small.phi[0] == 0.5 * held
+    for ref, rate0 in ((planned, w_b), (near, 0.5 * (w_b + wf)), (small, w_b)):
         assert ref.rate[0] == pytest.approx(rate0, rel=1e-12)
-        assert ref.rate[-1] == pytest.approx(0.05, rel=1e-8)
+        assert ref.rate[-1] == pytest.approx(wf, rel=1e-8)
         assert ref.phi[-1] == ref.phi_dot[-1] == ref.phi_ddot[-1] == 0.0
-        assert ref.duration == pytest.approx(ref.ramp_start + 795.0)
-        assert (ref.ramp_start > 0.0) == (rate0 < 0.0499)
         assert np.all(np.diff(ref.rate) > 0.0)  # the hub only speeds up
