@@ -76,13 +76,13 @@ SCHEMA: tuple[Param, ...] = (
           "(measured: Eq. 7, for C and D Eq. 9, all power to the hub) or on the plan "
           "(scheduled: L(t) of Eq. 41; for C and D the hub on its planned rate within the power "
           "limit, the winch on Eq. 9 at Eq. 43's angle); damped: the tether angle's closed loop "
-          "(scenarios A and B; at constrained power the measured deployment, then a final spin "
-          "whose torque ramps down to leave no libration)", default=DEPLOY_MEASURED, kind=str,
+          "(unlimited power, scenarios A and B); at constrained power, A and B: the measured "
+          "deployment, then a settling phase that ramps the hub's torque down to leave the "
+          "tether at rest", default=DEPLOY_MEASURED, kind=str,
           choices=DEPLOY_LAWS),
     Param("damping_bandwidth", "rad/s", "damped law: the angle loop's natural frequency "
           "(critically damped); null: twice the tether's libration frequency at final_length, "
-          "2 w sqrt(r / L_f), w the deployment's rate (the final rate at constrained power)",
-          default=None, low=0.0, nullable=True, **FINITE),
+          "2 w sqrt(r / L_f)", default=None, low=0.0, nullable=True, **FINITE),
     Param("damping_tension_margin", "", "damped law: the angle ramp keeps the tension below "
           "(1 + margin) m w^2 (L_f + r)", default=0.04, low=0.0, high=1.0),
     Param("initial_length", "m", "tether length at the start (L = 0 is a singularity of the "
@@ -131,14 +131,14 @@ class Mission:
         return self.scenario in CONTROL_I_SCENARIOS
 
     @property
-    def settling_spin(self) -> bool:
-        """The damped law at constrained power ends with a final spin whose torque ramps
-        down to leave no libration (core/damping.py, SettlingSpin), even in scenario A."""
+    def settles(self) -> bool:
+        """The damped law at constrained power ends with a final spin and a settling ramp of
+        the hub's torque (core/damping.py, SettlingRamp), in scenario A too."""
         return self.deploy_law == DEPLOY_DAMPED and not self.unlimited_power
 
     @property
     def has_final_spin(self) -> bool:
-        return self.deploy_end_rate < self.final_rate or self.settling_spin
+        return self.deploy_end_rate < self.final_rate or self.settles
 
     @property
     def libration_period(self) -> float:
@@ -252,8 +252,7 @@ def _resolve_and_cross_check(v: dict[str, Any]) -> None:
             raise ConfigError(f"beta = {fmt(v['beta'])}: deploy_law = {DEPLOY_DAMPED} shapes its "
                               "own angle ramp; beta must be 0")
     if v["damping_bandwidth"] is None:
-        settling = v["deploy_law"] == DEPLOY_DAMPED and math.isfinite(v["power_limit"])
-        v["damping_bandwidth"] = 2.0 * (wf if settling else ws) * math.sqrt(r / lf)
+        v["damping_bandwidth"] = 2.0 * ws * math.sqrt(r / lf)
 
     # A held hub torque must still speed the hub up by the end of its period: beyond
     # half a swing of the hub against the tether the response reverses sign.

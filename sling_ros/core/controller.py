@@ -11,8 +11,8 @@ from typing import NamedTuple
 from . import laws
 from .config import Mission
 from .dynamics import SlingState, hub_swing_frequency, hub_torque_for
-from .phases import (EXACT, HubFeedback, HubProfile, MissionSetup, PhaseSequence, Resolution, WinchSchedule,
-                     prepare)
+from .phases import (EXACT, HubProfile, HubTorque, MissionSetup, PhaseSequence, Resolution,
+                     WinchSchedule, prepare)
 from .plant import limit, predict_rate, state_after
 from .supervision import Sample
 from .vocabulary import MODE_ABORT, MODE_HOLD, MODE_RUN
@@ -143,9 +143,8 @@ class MissionController(PhaseSequence):
             torque = self._rates.torque_reaching(
                 s, u, rate(tau + dt) - (1.0 - FEEDBACK_GAIN) * (rate(tau) - s.theta_dot)
             ) - self._missed
-        elif isinstance(ph.hub, HubFeedback):
-            torque = self._rates.torque_reaching(
-                s, u, s.theta_dot + dt * ph.hub.accel(tau, s)) - self._missed
+        elif isinstance(ph.hub, HubTorque):
+            torque = ph.hub.torque(tau, s) - self._missed
         else:
             torque = laws.power_torque(ph.hub.power, s.theta_dot)
             if self._may_pass(s, torque, ph.hub.cap):  # land on the cap instead of passing it

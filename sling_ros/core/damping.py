@@ -20,8 +20,11 @@ metres past the reel's stop at final_length (STOP_ANGLE): the reel stops with ne
 nothing left to librate. Of all ramps of a smooth family, the
 planner takes the fastest whose tension, m (r w^2 cos(phi) + L (w - phi_dot)^2 -
 L_ddot), never exceeds (1 + damping_tension_margin) of the deployment's final tension,
-within the winch's rate and acceleration limits. msg_docs/damped_deployment.md
-derives it all.
+within the winch's rate and acceleration limits.
+
+At constrained power the tether is left librating by the hub's torque, not by the
+reel: there the law ends the mission with a settling ramp of that torque
+(`SettlingRamp`). msg_docs/damped_deployment.md derives it all.
 """
 from __future__ import annotations
 
@@ -294,133 +297,73 @@ def mission_gains(ms) -> Gains:
 
 
 # ------------------------------------------------- the damped end of a spin at constrained power
-SETTLE_PERIODS = 1.0  # libration periods at the final state the settling ramp lasts, at least
-LONGEST_SETTLE = 4.0  # of that: the longest ramp a small measured angle is given
-RATE_BANDWIDTH = 0.25  # of the angle bandwidth: the slower loop that corrects the hub's rate
-
-
-def _smooth_step(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """S(x) = 10 x^3 - 15 x^4 + 6 x^5 on [0, 1] and its first two derivatives: its
-    rate and acceleration are zero at both ends."""
-    return (x ** 3 * (10.0 - 15.0 * x + 6.0 * x * x), 30.0 * x * x * (1.0 - x) ** 2,
-            60.0 * x * (1.0 - x) * (1.0 - 2.0 * x))
-
-
-_STEP, _SLOPE, _CURVE = _smooth_step(_S)
+SETTLE_SWINGS = 10.0  # swing periods (the hub against the tether) a settling ramp lasts at least
 
 
 @dataclass(frozen=True)
 class SettlingRamp:
-    """The damped end of a spin at constrained power: the tether angle ramped from
-    `phi[0]` to 0 as the hub reaches its final rate, by the hub's torque.
+    """The damped end of a spin at constrained power: the hub's torque taken smoothly
+    from full power to 0, so that the sling arrives at its final rate with the tether
+    at rest.
 
-    At constrained power the tether's angle is what carries the motor's torque to the
-    payload: with the reel at rest, corrected Eq. 36a is
-    phi_ddot = c theta_ddot - (r / L) w^2 sin(phi), c = 1 + r cos(phi) / L, so a hub at
-    full power holds the tether at sin(phi) ~ c L theta_ddot / (r w^2), and the
-    torque cut at the final rate leaves it librating there (0.22 deg at 20 km and
-    5 kW). Sampled on a grid over the ramp (`tau` s into it): the reference angle
-    (rad), its rate and acceleration, and the hub rate (rad/s) that angle spins the
-    hub to: d(1/w)/dt = -(r / (c L)) sin(phi), plus phi_dot / c (the law's
-    theta_ddot carries phi_ddot / c). Kinematics only: no mass or inertia enters."""
+    The tether's angle is what carries the torque to the payload: a hub at full power
+    holds it at sin(phi) ~ c L theta_ddot / (r w^2) (c = 1 + r / L; 0.22 deg at 20 km
+    and 5 kW), and a torque cut at the final rate leaves it librating there once the
+    hub is held. Under torque the free mode is the hub swinging against the tether
+    (`hub_swing_frequency`; 19 s on the paper's light hub), so a ramp many of its
+    periods long leaves the angle following the torque down to 0 with next to nothing
+    excited. The torque is torque0 (1 - S(x)) - brake S'(x), x = tau / duration,
+    S = 10 x^3 - 15 x^4 + 6 x^5: it starts at the full power's torque and ends at 0,
+    both with zero slope, and `brake` takes off what a hub nearer its final rate than
+    the shortest ramp's area must not gain."""
 
-    r: float
-    length: float
-    tau: np.ndarray
-    phi: np.ndarray
-    phi_dot: np.ndarray
-    phi_ddot: np.ndarray
-    rate: np.ndarray
+    torque0: float  # N m
+    brake: float  # N m
+    duration: float  # s
+    rate0: float  # rad/s: the hub at the ramp's start
+    inertia: float  # kg m^2: the deployed sling's, I_hub + m (L + r)^2 (Eq. 45)
 
-    @property
-    def duration(self) -> float:
-        return float(self.tau[-1])
+    def _x(self, tau: float) -> float:
+        return min(max(tau / self.duration, 0.0), 1.0)
 
-    def at(self, tau: float) -> tuple[float, float, float, float]:
-        """(phi, phi_dot, phi_ddot, hub rate) of the reference `tau` s into the ramp."""
-        if tau >= self.tau[-1]:
-            return 0.0, 0.0, 0.0, float(self.rate[-1])
-        i = min(max(int(tau / self.tau[-1] * GRID), 0), GRID - 1)
-        f = (tau - self.tau[i]) / (self.tau[i + 1] - self.tau[i])
+    def torque(self, tau: float) -> float:
+        """The hub torque (N m) `tau` s into the ramp (0 past its end)."""
+        x = self._x(tau)
+        return self.torque0 * (1.0 - _step(x)) - self.brake * 30.0 * x * x * (1.0 - x) ** 2
 
-        def lerp(a):
-            return float(a[i] + f * (a[i + 1] - a[i]))
-        return lerp(self.phi), lerp(self.phi_dot), lerp(self.phi_ddot), lerp(self.rate)
-
-
-def _ramped_turn(c: float, r: float, length: float, phi_b: float) -> float:
-    """How far (in 1/w, s/rad) the ramp from phi_b takes the hub per second of it:
-    (r / (c L)) times the mean of sin(phi_b (1 - S))."""
-    return r / (c * length) * float(_trapezoid(np.sin(phi_b * (1.0 - _STEP)), 1.0 / GRID)[-1])
+    def rate(self, tau: float) -> float:
+        """The rigid sling's rate (rad/s) `tau` s into the ramp: the final rate at its end."""
+        x = self._x(tau)
+        area = self.torque0 * (x - x ** 4 * (2.5 - 3.0 * x + x * x)) - self.brake * _step(x)
+        return self.rate0 + self.duration * area / self.inertia
 
 
-def settling_ramp(r: float, length: float, rate0: float, phi0: float, final_rate: float,
-                  shortest: float) -> SettlingRamp:
-    """The ramp from the measured state (hub at `rate0` rad/s, tether at `phi0` rad,
-    `length` m out, hub radius r m) that lands on `final_rate`, lasting at least
-    `shortest` s.
-
-    It starts from the measured angle if that angle ramped over `shortest` s or
-    more (up to LONGEST_SETTLE times it) lands on the final rate; a hub too close to
-    its final rate to take that angle down in `shortest` s ramps from the smaller
-    angle that does (the loop's first seconds bring the tether to it), and a
-    smaller angle still gets the longest ramp."""
-    c = 1.0 + r / length
-    gap = max(1.0 / rate0 - 1.0 / final_rate, 0.0)
-
-    def angle_for(duration):  # the starting angle whose ramp of `duration` closes the gap
-        if gap == 0.0:
-            return 0.0
-        if duration * _ramped_turn(c, r, length, 0.5 * math.pi) <= gap:
-            return 0.5 * math.pi
-        return brentq(lambda phi: duration * _ramped_turn(c, r, length, phi) - gap,
-                      0.0, 0.5 * math.pi, xtol=1e-15)
-    phi_b = min(max(phi0, angle_for(LONGEST_SETTLE * shortest)), angle_for(shortest))
-    duration = gap / _ramped_turn(c, r, length, phi_b) if phi_b > 0.0 else shortest
-    tau = _S * duration
-    phi = phi_b * (1.0 - _STEP)
-    phi_dot = -phi_b / duration * _SLOPE
-    inverse = 1.0 / rate0 - r / (c * length) * _trapezoid(np.sin(phi), duration / GRID)
-    return SettlingRamp(r, length, tau, phi, phi_dot, -phi_b / duration ** 2 * _CURVE,
-                        1.0 / inverse + phi_dot / c)
+def _step(x: float) -> float:
+    """S(x) = 10 x^3 - 15 x^4 + 6 x^5: 0 to 1 on [0, 1], its rate and acceleration 0 at
+    both ends (its integral from 0 is x^4 (2.5 - 3 x + x^2))."""
+    return x ** 3 * (10.0 - 15.0 * x + 6.0 * x * x)
 
 
-def settling_start_rate(m: float, r: float, hub_inertia: float, length: float, power: float,
-                        final_rate: float, shortest: float) -> float:
-    """The hub rate (rad/s) at which a spin at full power (W) should hand over to the
-    settling ramp of `shortest` s, for a sling of payload m kg, hub radius r m and
-    hub_inertia kg m^2 with `length` m out: where the ramp from the quasi-static angle
-    of full power, sin(phi) = c L P / (r J w^3) with J = I_hub + m (L + r)^2 (Eq. 45),
-    lands on the final rate. The ramp itself starts from the angle measured there."""
-    c, inertia = 1.0 + r / length, hub_inertia + m * (length + r) ** 2
-
-    def short(w):  # > 0: the ramp from w stops short of the final rate
-        phi = math.asin(min(c * length * power / (r * inertia * w ** 3), 1.0))
-        return 1.0 / w - 1.0 / final_rate - shortest * _ramped_turn(c, r, length, phi)
-    low = 0.5 * final_rate
-    while short(low) < 0.0:
-        low *= 0.5
-    return brentq(short, low, final_rate, xtol=1e-15 * final_rate)
+def settling_ramp(inertia: float, swing_period: float, power: float, rate0: float,
+                  final_rate: float, torque_limit: float = math.inf) -> SettlingRamp:
+    """The ramp for a deployed sling of `inertia` kg m^2 whose hub swings against the
+    tether with `swing_period` s, from `rate0` rad/s at full power (W, within the
+    torque limit, N m) to `final_rate`: the S-ramp from P / w0 whose area,
+    torque0 duration / 2, brings the rigid sling to the final rate, or, if that is
+    shorter than SETTLE_SWINGS swing periods, the shortest ramp with the brake that
+    keeps its area."""
+    torque0 = min(power / rate0, torque_limit)
+    gain = inertia * (final_rate - rate0)  # N m s the ramp must give
+    shortest = SETTLE_SWINGS * swing_period
+    duration = max(2.0 * gain / torque0, shortest)
+    return SettlingRamp(torque0, 0.5 * torque0 - gain / duration, duration, rate0, inertia)
 
 
-def settling_accel(ref: SettlingRamp, bandwidth: float, tau: float, s, lead: float = 0.0
-                   ) -> float:
-    """The hub acceleration (rad/s^2) of the settling ramp `tau` s into it, in the
-    measured state `s` (the reel at rest), evaluated `lead` s ahead (as `damped_rate`).
-
-    Corrected Eq. 36a with L_dot = 0 is affine in theta_ddot,
-    phi_ddot = (1 + r cos(phi) / L) theta_ddot - (r / L) w^2 sin(phi), so
-    theta_ddot = (v + (r / L) w^2 sin(phi)) / (1 + r cos(phi) / L) gives phi_ddot = v,
-    v the critically damped tracking of the reference angle at `bandwidth`, around a
-    set point that a slower loop (RATE_BANDWIDTH of it) moves to bring the hub's rate
-    onto the reference's: quasi-statically a rate error closes through
-    d(w)/dt = (r / (c L)) w^2 d(phi)."""
-    phi_r, phi_dot_r, phi_ddot_r, rate_r = ref.at(tau + lead)
-    phi = s.phi + lead * s.phi_dot
-    phi_dot = s.phi_dot + lead * phi_ddot_r
-    r, length, w = ref.r, s.length, s.theta_dot
-    c = 1.0 + r * math.cos(phi) / length
-    gain = RATE_BANDWIDTH * bandwidth * c * length / (r * w * w)
-    target = phi_r + gain * (rate_r - w)
-    v = phi_ddot_r - 2.0 * bandwidth * (phi_dot - phi_dot_r) - bandwidth ** 2 * (phi - target)
-    return (v + r / length * w * w * math.sin(phi)) / c
+def settling_start_rate(inertia: float, swing_period: float, power: float, final_rate: float
+                        ) -> float:
+    """The hub rate (rad/s) at which a spin at full power (W) hands over to its
+    settling ramp: where the S-ramp from P / w that brings the sling (`inertia`) to
+    the final rate, 2 J w (w_f - w) / P long, is the shortest, SETTLE_SWINGS swing
+    periods T: w (w_f - w) = P T / (2 J), the larger root."""
+    room = final_rate * final_rate - 2.0 * power * SETTLE_SWINGS * swing_period / inertia
+    return 0.5 * (final_rate + math.sqrt(max(room, 0.0)))

@@ -17,8 +17,8 @@ from typing import Callable, NamedTuple
 
 from . import laws
 from .config import MAX_STEPS, Mission
-from .damping import SETTLE_PERIODS, damped_rate, mission_gains, settling_accel, settling_ramp
-from .dynamics import PlantParams, SlingState, kinetic_energy
+from .damping import damped_rate, mission_gains, settling_ramp
+from .dynamics import PlantParams, SlingState, hub_swing_frequency, kinetic_energy
 from .errors import ConfigError
 from .planner import Plan, control_i_deployment_time, plan
 from .plant import Plant
@@ -30,6 +30,7 @@ from .vocabulary import (ABORTED, COMPLETE, DEPLOY_SCHEDULED, DEPLOYMENT, FINAL_
 LENGTH_TOL = 1e-9  # deployment ends within this fraction of final_length
 RATE_TOL = 1e-6  # a rate-ended phase ends within this fraction of its target rate
 TIME_TOL = 1e-12  # a timed phase ends within this fraction of its duration
+HOLD_GAIN = 0.25  # of the hub's inertia per control period: a settled sling's rate hold
 
 
 # ------------------------------------------------------------------ hub laws
@@ -58,11 +59,11 @@ class HubPower:
 
 
 @dataclass(frozen=True)
-class HubFeedback:
-    """A hub acceleration (rad/s^2) computed from the measured state: a(tau, state),
-    realised by inverse dynamics (the motor's limits bound it)."""
+class HubTorque:
+    """A hub torque (N m) from the time into the phase and the measured state,
+    torque(tau, state), within the motor's limits: no inverse dynamics."""
 
-    accel: Callable[[float, SlingState], float]
+    torque: Callable[[float, SlingState], float]
 
 
 # ---------------------------------------------------------------- winch laws
@@ -133,7 +134,7 @@ NEVER = End(End.NEVER)
 @dataclass(frozen=True)
 class Phase:
     name: str
-    hub: HubProfile | HubPower | HubFeedback
+    hub: HubProfile | HubPower | HubTorque
     winch: WinchSchedule | WinchFeedback
     end: End
     nominal_angle: Callable[[float, SlingState], float]  # reference phi (rad)
@@ -269,29 +270,43 @@ def build_phases(ms: Mission, pl: Plan, sampled: bool = True) -> tuple[PhaseFact
         def angle(tau, s):  # Eq. 16 at the Eq. 44 acceleration of the moment
             inertia = laws.system_inertia(ms.hub_inertia, m, r, lf, s.phi)
             return laws.control_iii_angle(r, lf, power / (inertia * s.theta_dot), s.theta_dot)
-        # (the damped law hands over to its settling ramp on the way)
-        end = End(End.RATE, pl.extras["settling_start_rate_rad_s"] if ms.settling_spin else wf)
-        return Phase(FINAL_SPIN, HubPower(power, wf), _hold(lf), end, angle)
+        if ms.settles:  # at full power to the settling ramp's start, landing on no cap
+            rate = pl.extras["settling_start_rate_rad_s"]
+            return Phase(FINAL_SPIN, HubPower(power), _hold(lf), End(End.RATE, rate), angle)
+        return Phase(FINAL_SPIN, HubPower(power, wf), _hold(lf), End(End.RATE, wf), angle)
 
-    def settling(t0, s0):  # the torque ramped down from where the final spin left the tether
-        ref = settling_ramp(r, lf, s0.theta_dot, s0.phi, wf, SETTLE_PERIODS * ms.libration_period)
+    def settling(t0, s0):  # the torque ramped down from full power (core/damping.py)
+        deployed = laws.system_inertia(ms.hub_inertia, m, r, lf, 0.0)
+        swing = 2.0 * math.pi / hub_swing_frequency(m, r, ms.hub_inertia, lf, s0.theta_dot)
+        ref = settling_ramp(deployed, swing, power, s0.theta_dot, wf, ms.torque_limit)
 
-        def accel(tau, s):
-            return settling_accel(ref, ms.damping_bandwidth, tau, s, lead)
-        return Phase(SETTLING, HubFeedback(accel), _hold(lf), End(End.TIME, ref.duration),
-                     lambda tau, s: ref.at(tau)[0])
+        def angle(tau, s):  # Eq. 16 at the acceleration the ramp's torque gives
+            return laws.control_iii_angle(r, lf, ref.torque(tau) / deployed, s.theta_dot)
+        return Phase(SETTLING, HubTorque(lambda tau, s: ref.torque(tau)), _hold(lf),
+                     End(End.TIME, ref.duration), angle)
 
     phases = [initial_spin, deployment]
     if ms.has_final_spin:
         phases.append(final_spin)
-    if ms.settling_spin:
+    if ms.settles:
         phases.append(settling)
     return tuple(phases)
 
 
-def hold_phase(ms: Mission, length: float) -> Phase:
-    """After the mission: hold the final hub rate and the tether length."""
-    return Phase(COMPLETE, HubProfile(ms.final_rate, 0.0, ms.final_rate), _hold(length), NEVER,
+def hold_phase(ms: Mission, s: SlingState) -> Phase:
+    """After the mission (in state `s`): hold the final hub rate and the tether length.
+
+    A settled sling (the damped law at constrained power) is held at the rate it
+    settled at (within 1e-4 of the final one) by a gentle torque on the rate error,
+    HOLD_GAIN of the hub's own inertia per period, with no inverse dynamics: its
+    tether is at rest and carries no torque, and the rate hold's deadbeat on the
+    model would set it swinging (with a payload 20 % lighter than the model it
+    diverges to full power)."""
+    if ms.settles:
+        rate, gain = s.theta_dot, HOLD_GAIN * ms.hub_inertia / ms.control_period
+        return Phase(COMPLETE, HubTorque(lambda tau, st: gain * (rate - st.theta_dot)),
+                     _hold(s.length), NEVER, _zero)
+    return Phase(COMPLETE, HubProfile(ms.final_rate, 0.0, ms.final_rate), _hold(s.length), NEVER,
                  _zero)
 
 
@@ -458,7 +473,7 @@ class PhaseSequence:
         self._index += 1
         factories = self.setup.phases
         self._phase = (factories[self._index](t, s) if self._index < len(factories)
-                       else hold_phase(self.setup.mission, s.length))
+                       else hold_phase(self.setup.mission, s))
         self._start = t
         self.transitions.append((self._phase.name, t))
 

@@ -23,8 +23,8 @@ from .controller import MissionController
 from .dynamics import (PlantParams, SlingState, accelerations, hub_swing_frequency,
                        hub_torque_for, kinetic_energy, tension)
 from .errors import SlingError
-from .phases import (HubFeedback, HubProfile, MissionSetup, Phase, WinchSchedule, build_phases, hold_phase,
-                     prepare)
+from .phases import (HubProfile, HubTorque, MissionSetup, Phase, WinchSchedule, build_phases,
+                     hold_phase, prepare)
 from .plant import WRAP_ANGLE, Slack, limit
 from .planner import Plan
 from .summary import summarize
@@ -180,8 +180,8 @@ def _continuous_rhs(params: PlantParams, ph: Phase, t_start: float, period: floa
         if isinstance(ph.hub, HubProfile):  # the profile, and a rate error decaying at 1/period
             correction = (ph.hub.rate(tau) - s.theta_dot) / period
             torque = hub_torque_for(params, s, ph.hub.accel(tau) + correction, lacc)
-        elif isinstance(ph.hub, HubFeedback):
-            torque = hub_torque_for(params, s, ph.hub.accel(tau, s), lacc)
+        elif isinstance(ph.hub, HubTorque):
+            torque = ph.hub.torque(tau, s)
         else:
             torque = ph.hub.power / s.theta_dot
         torque = limit(params, torque, 0.0, s.theta_dot, s.length).torque
@@ -252,7 +252,7 @@ def simulate_continuous(ms: Mission | MissionSetup, extend: float = 0.0, rtol: f
     index = 0
     slack = None
     while True:
-        ph = factories[index](t, s) if index < len(factories) else hold_phase(ms, s.length)
+        ph = factories[index](t, s) if index < len(factories) else hold_phase(ms, s)
         transitions.append((ph.name, t))
         index += 1
         if ph.end.reached(0.0, s):

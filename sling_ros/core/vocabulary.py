@@ -8,7 +8,8 @@ SETTLING = "settling"  # the damped law at constrained power: the torque ramped 
 COMPLETE = "complete"
 ABORTED = "aborted"  # after an abort: the safe hold, for good
 WAITING = "waiting"  # the controller's phase before the mission is started
-PHASES = (INITIAL_SPIN, DEPLOYMENT, FINAL_SPIN, SETTLING, COMPLETE)  # index = the series' "phase" column
+# index = the series' "phase" column
+PHASES = (INITIAL_SPIN, DEPLOYMENT, FINAL_SPIN, SETTLING, COMPLETE)
 
 # Scenarios of the paper's Table 1 and the deployment laws: the paper's constrained-power
 # laws (Eq. 7 on the measured state, L(t) of Eq. 41) and the closed-loop damped one.

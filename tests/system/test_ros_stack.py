@@ -84,9 +84,8 @@ def test_lockstep_damped_deployment():
 
 
 def test_lockstep_damped_at_constrained_power():
-    """The settling spin (core/damping.py) through the ROS graph, on a 2 km tether at
-    5 kW: the controller turns the tether angle into hub torque as offline, and the
-    tether ends at a tenth of the open loop's libration."""
+    """The damped law at constrained power (its settling ramp, core/damping.py) through
+    the ROS graph, on a 2 km tether at 5 kW: the same phases, steps and end as offline."""
     short = {"final_length": 2000.0}
     code, result = sling_run("paper_fig5", "--set", "deploy_law=damped",
                              "--set", "final_length=2000")

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from sling_ros.core.config import ConfigError
-from sling_ros.core.damping import (SETTLE_PERIODS, STOP_ANGLE, damped_rate, mission_gains,
+from sling_ros.core.damping import (SETTLE_SWINGS, STOP_ANGLE, damped_rate, mission_gains,
                                     mission_reference, settling_ramp, settling_start_rate)
 from sling_ros.core.dynamics import PlantParams, SlingState, accelerations, hub_torque_for
 from sling_ros.core.errors import InfeasibleError
 from sling_ros.core.phases import prepare
-from sling_ros.core.simulate import simulate, simulate_continuous
+from sling_ros.core.simulate import Disturbance, simulate, simulate_continuous
 from tests.conftest import closed_loop, mission
 
 DAMPED = {"deploy_law": "damped"}
@@ -182,62 +182,82 @@ def test_the_open_loop_at_constrained_power_is_already_as_short_as_its_energy_al
     assert math.radians(0.2) < after.max() < math.radians(0.25)
 
 
-# ------------------------------------------------ constrained power: the settling spin
+# ------------------------------------------------ constrained power: the settling ramp
 def after_mission(run) -> np.ndarray:
-    """The tether angle (rad) from the mission's end on (the hub held at its rate)."""
-    return run.series["phi"][run.series["t"] >= run.summary["mission_time_s"]]
+    """The tether angle (rad) from the mission's end on (the sling held)."""
+    return run.series["phi"][run.series["t"] >= dict(run.transitions)["complete"]]
+
+
+def phase(run, name: str) -> dict:
+    return next(p for p in run.summary["phases"] if p["name"] == name)
 
 
 @pytest.mark.parametrize("name", ["paper_fig5", "paper_fig6"])
 def test_at_constrained_power_the_damped_law_leaves_the_tether_at_rest(name):
     """The open loop ends with the torque cut at the final rate and the tether left
-    librating at its power-limited angle (0.22 deg); the damped law's final spin ramps
-    the torque down by the tether angle's closed loop, and ends on the final state."""
+    librating at the angle that carried it (0.22 deg); the damped law deploys as the
+    open loop does, spins up at full power, then ramps the torque down to 0 as the
+    sling reaches its final rate."""
     free = simulate(mission(name, deploy_law="measured"), extend=2000.0)
     run = simulate(mission(name, **DAMPED), extend=2000.0)
     ms, sm = run.mission, run.summary
     assert sm["completed"] and sm["final_length_m"] == pytest.approx(ms.final_length)
-    assert sm["final_hub_rate_rad_s"] == pytest.approx(ms.final_rate, rel=3e-4)
-    left, free_left = np.abs(after_mission(run)).max(), np.abs(after_mission(free)).max()
+    assert sm["final_hub_rate_rad_s"] == pytest.approx(ms.final_rate, rel=1e-4)
+    assert [p["name"] for p in sm["phases"]][-2:] == ["final_spin", "settling"]
+    free_left = np.abs(after_mission(free)).max()
     assert free_left > math.radians(0.2)
-    assert left < 0.35 * free_left and left < math.radians(0.1)  # at the 5 s period
+    assert np.abs(after_mission(run)).max() < 1e-3 * free_left
     assert sm["peak_tension_N"] <= 1.001 * sm["nominal_tension_N"]
-    # the same deployment as the open loop, then full power but for about half the ramp
-    assert run.transitions[2][1] == free.transitions[2][1]  # (the entry after the deployment)
-    ramp = SETTLE_PERIODS * ms.libration_period
+    assert run.transitions[2][1] == free.transitions[2][1]  # the same deployment
+    # full power throughout but for half the ramp (the area under 1 - S)
     unused = sm["mission_time_s"] - sm["input_energy_J"] / ms.power_limit
-    assert 0.3 * ramp < unused < 0.6 * ramp
+    assert unused == pytest.approx(0.5 * phase(run, "settling")["duration_s"], rel=0.05)
 
 
-@pytest.mark.parametrize("name", ["paper_fig5", "paper_fig6"])
-def test_the_settling_spin_converges_to_its_continuous_reference(name):
-    """Left to itself the law brings the tether to rest (the continuous reference); the
-    sampled law's residual libration falls with the square of the period."""
-    cont = simulate_continuous(mission(name, **DAMPED), extend=2000.0)
+def test_the_settling_agrees_with_its_continuous_reference():
+    ms = mission("paper_fig6", **DAMPED)
+    cont, run = simulate_continuous(ms, extend=2000.0), simulate(ms, extend=2000.0)
     assert cont.summary["completed"]
-    assert np.abs(after_mission(cont)).max() < math.radians(0.005)
-    left = [np.abs(after_mission(simulate(mission(name, control_period=h, **DAMPED),
-                                          extend=2000.0))).max() for h in (5.0, 2.5, 1.25)]
-    assert left[0] > 3.0 * left[1] > 3.0 * left[2]
+    assert phase(run, "settling")["duration_s"] == pytest.approx(
+        phase(cont, "settling")["duration_s"], abs=ms.control_period)
+    assert run.summary["final_hub_rate_rad_s"] == pytest.approx(
+        cont.summary["final_hub_rate_rad_s"], rel=2e-5)
+    for r in (run, cont):
+        assert np.abs(after_mission(r)).max() < math.radians(1e-3)
 
 
-def test_the_settling_ramp_lands_on_the_final_rate_at_rest():
-    """From the angle the full-power spin holds at its hand-over rate the ramp lasts the
-    period it was planned for; from a hub nearer its final rate it starts from a
-    smaller angle; a smaller measured angle ramps for longer. Each ends at rest on
-    the final rate."""
-    m, r, inertia, lf, power, wf, period = 1000.0, 500.0, 2.5e8, 20000.0, 5000.0, 0.05, 795.0
-    w_b = settling_start_rate(m, r, inertia, lf, power, wf, period)
-    c, whole = 1.0 + r / lf, inertia + m * (lf + r) ** 2
-    held = math.asin(c * lf * power / (r * whole * w_b ** 3))  # sin(phi) = c L P / (r J w^3)
-    planned = settling_ramp(r, lf, w_b, held, wf, period)
-    assert planned.duration == pytest.approx(period, rel=1e-9) and planned.phi[0] == held
-    near = settling_ramp(r, lf, 0.5 * (w_b + wf), held, wf, period)
-    assert near.duration == pytest.approx(period) and near.phi[0] < held
-    small = settling_ramp(r, lf, w_b, 0.5 * held, wf, period)
-    assert small.duration == pytest.approx(2.0 * period, rel=1e-3) and small.phi[0] == 0.5 * held
-    for ref, rate0 in ((planned, w_b), (near, 0.5 * (w_b + wf)), (small, w_b)):
-        assert ref.rate[0] == pytest.approx(rate0, rel=1e-12)
-        assert ref.rate[-1] == pytest.approx(wf, rel=1e-8)
-        assert ref.phi[-1] == ref.phi_dot[-1] == ref.phi_ddot[-1] == 0.0
-        assert np.all(np.diff(ref.rate) > 0.0)  # the hub only speeds up
+@pytest.mark.parametrize("disturbance", [
+    Disturbance(mass_error=0.2), Disturbance(mass_error=-0.2), Disturbance(inertia_error=0.5),
+    Disturbance(inertia_error=-0.5), Disturbance(delay=2)], ids=str)
+def test_the_settling_holds_under_the_robustness_disturbances(disturbance):
+    """A payload or hub other than the model, commands two periods late: the ramp is
+    sized on the rate measured at its start, and the settled sling is held by a
+    gentle torque, so each ends on the final rate with the tether at rest."""
+    ms = mission("paper_fig6", command_delay=disturbance.delay, **DAMPED)
+    run = simulate(ms, extend=2000.0, disturbance=disturbance)
+    assert run.summary["completed"]
+    assert run.summary["final_hub_rate_rad_s"] == pytest.approx(ms.final_rate, rel=3e-4)
+    assert np.abs(after_mission(run)).max() < math.radians(1e-3)
+
+
+def test_the_settling_ramp_lands_on_the_final_rate():
+    """From the planned hand-over rate the ramp is the shortest one and needs no brake;
+    from further down it is longer, from nearer the final rate it brakes what its
+    shortest area would gain too much; each starts at the full power's torque and
+    ends at 0, both without a step, with the sling on the final rate."""
+    inertia, swing, power, wf = 4.2e11, 19.4, 5000.0, 0.05
+    shortest = SETTLE_SWINGS * swing
+    w_b = settling_start_rate(inertia, swing, power, wf)
+    planned = settling_ramp(inertia, swing, power, w_b, wf)
+    assert planned.duration == pytest.approx(shortest) and planned.brake == pytest.approx(
+        0.0, abs=1e-9 * planned.torque0)
+    longer = settling_ramp(inertia, swing, power, w_b - 1e-4, wf)
+    assert longer.duration > 2.0 * shortest and longer.brake == 0.0
+    nearer = settling_ramp(inertia, swing, power, 0.5 * (w_b + wf), wf)
+    assert nearer.duration == shortest and 0.0 < nearer.brake < 0.5 * nearer.torque0
+    for ramp, rate0 in ((planned, w_b), (longer, w_b - 1e-4), (nearer, 0.5 * (w_b + wf))):
+        h = 1e-6 * ramp.duration
+        assert ramp.torque(0.0) == pytest.approx(power / rate0, rel=1e-12)
+        assert ramp.torque(h) == pytest.approx(ramp.torque(0.0), rel=1e-9)  # no step, no kink
+        assert abs(ramp.torque(ramp.duration - h)) < 1e-9 * ramp.torque0
+        assert ramp.rate(0.0) == rate0 and ramp.rate(ramp.duration) == pytest.approx(wf, rel=1e-12)
