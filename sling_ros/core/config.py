@@ -85,6 +85,10 @@ SCHEMA: tuple[Param, ...] = (
           "2 w sqrt(r / L_f)", default=None, low=0.0, nullable=True, **FINITE),
     Param("damping_tension_margin", "", "damped law: the angle ramp keeps the tension below "
           "(1 + margin) m w^2 (L_f + r)", default=0.04, low=0.0, high=1.0),
+    Param("settling_swings", "", "damped law at constrained power: the settling ramp's "
+          "shortest duration, in periods of the hub's swing against the tether; a shorter ramp "
+          "leaves less power unused (half the ramp) and more libration", default=10.0,
+          low=0.0, **FINITE),
     Param("initial_length", "m", "tether length at the start (L = 0 is a singularity of the "
           "tether-angle equation); null: 1e-4 final_length", default=None, low=0.0,
           nullable=True, **FINITE),
@@ -118,6 +122,7 @@ class Mission:
     deploy_law: str
     damping_bandwidth: float
     damping_tension_margin: float
+    settling_swings: float
     initial_length: float
 
     @property
@@ -139,6 +144,12 @@ class Mission:
     @property
     def has_final_spin(self) -> bool:
         return self.deploy_end_rate < self.final_rate or self.settles
+
+    def settling_time(self, rate: float) -> float:
+        """The settling ramp's shortest duration (s) at hub rate `rate` (rad/s):
+        settling_swings periods of the deployed hub's swing against the tether."""
+        return self.settling_swings * 2.0 * math.pi / hub_swing_frequency(
+            self.payload_mass, self.hub_radius, self.hub_inertia, self.final_length, rate)
 
     @property
     def libration_period(self) -> float:

@@ -297,9 +297,6 @@ def mission_gains(ms) -> Gains:
 
 
 # ------------------------------------------------- the damped end of a spin at constrained power
-SETTLE_SWINGS = 10.0  # swing periods (the hub against the tether) a settling ramp lasts at least
-
-
 @dataclass(frozen=True)
 class SettlingRamp:
     """The damped end of a spin at constrained power: the hub's torque taken smoothly
@@ -344,26 +341,24 @@ def _step(x: float) -> float:
     return x ** 3 * (10.0 - 15.0 * x + 6.0 * x * x)
 
 
-def settling_ramp(inertia: float, swing_period: float, power: float, rate0: float,
+def settling_ramp(inertia: float, shortest: float, power: float, rate0: float,
                   final_rate: float, torque_limit: float = math.inf) -> SettlingRamp:
-    """The ramp for a deployed sling of `inertia` kg m^2 whose hub swings against the
-    tether with `swing_period` s, from `rate0` rad/s at full power (W, within the
-    torque limit, N m) to `final_rate`: the S-ramp from P / w0 whose area,
-    torque0 duration / 2, brings the rigid sling to the final rate, or, if that is
-    shorter than SETTLE_SWINGS swing periods, the shortest ramp with the brake that
-    keeps its area."""
+    """The ramp for a deployed sling of `inertia` kg m^2 from `rate0` rad/s at full
+    power (W, within the torque limit, N m) to `final_rate`: the S-ramp from P / w0
+    whose area, torque0 duration / 2, brings the rigid sling to the final rate, or,
+    if that is shorter than `shortest` s, the shortest ramp with the brake that keeps
+    its area."""
     torque0 = min(power / rate0, torque_limit)
     gain = inertia * (final_rate - rate0)  # N m s the ramp must give
-    shortest = SETTLE_SWINGS * swing_period
     duration = max(2.0 * gain / torque0, shortest)
     return SettlingRamp(torque0, 0.5 * torque0 - gain / duration, duration, rate0, inertia)
 
 
-def settling_start_rate(inertia: float, swing_period: float, power: float, final_rate: float
+def settling_start_rate(inertia: float, shortest: float, power: float, final_rate: float
                         ) -> float:
     """The hub rate (rad/s) at which a spin at full power (W) hands over to its
     settling ramp: where the S-ramp from P / w that brings the sling (`inertia`) to
-    the final rate, 2 J w (w_f - w) / P long, is the shortest, SETTLE_SWINGS swing
-    periods T: w (w_f - w) = P T / (2 J), the larger root."""
-    room = final_rate * final_rate - 2.0 * power * SETTLE_SWINGS * swing_period / inertia
+    the final rate, 2 J w (w_f - w) / P long, is the `shortest` T (s):
+    w (w_f - w) = P T / (2 J), the larger root."""
+    room = final_rate * final_rate - 2.0 * power * shortest / inertia
     return 0.5 * (final_rate + math.sqrt(max(room, 0.0)))

@@ -18,7 +18,7 @@ from typing import Callable, NamedTuple
 from . import laws
 from .config import MAX_STEPS, Mission
 from .damping import damped_rate, mission_gains, settling_ramp
-from .dynamics import PlantParams, SlingState, hub_swing_frequency, kinetic_energy
+from .dynamics import PlantParams, SlingState, kinetic_energy
 from .errors import ConfigError
 from .planner import Plan, control_i_deployment_time, plan
 from .plant import Plant
@@ -277,8 +277,8 @@ def build_phases(ms: Mission, pl: Plan, sampled: bool = True) -> tuple[PhaseFact
 
     def settling(t0, s0):  # the torque ramped down from full power (core/damping.py)
         deployed = laws.system_inertia(ms.hub_inertia, m, r, lf, 0.0)
-        swing = 2.0 * math.pi / hub_swing_frequency(m, r, ms.hub_inertia, lf, s0.theta_dot)
-        ref = settling_ramp(deployed, swing, power, s0.theta_dot, wf, ms.torque_limit)
+        ref = settling_ramp(deployed, ms.settling_time(s0.theta_dot), power, s0.theta_dot, wf,
+                            ms.torque_limit)
 
         def angle(tau, s):  # Eq. 16 at the acceleration the ramp's torque gives
             return laws.control_iii_angle(r, lf, ref.torque(tau) / deployed, s.theta_dot)

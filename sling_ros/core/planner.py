@@ -16,8 +16,7 @@ from scipy.optimize import brentq
 
 from . import laws
 from .config import Mission, final_spin_accel_bound
-from .damping import SETTLE_SWINGS, AngleReference, mission_reference, settling_start_rate
-from .dynamics import hub_swing_frequency
+from .damping import AngleReference, mission_reference, settling_start_rate
 from .errors import InfeasibleError
 from .vocabulary import DEPLOY_DAMPED, DEPLOYMENT, FINAL_SPIN, INITIAL_SPIN, SETTLING
 
@@ -231,11 +230,10 @@ def plan(ms: Mission) -> Plan:
         fs_accel = power / (full * w1)  # Eq. 44 at the start of the final spin
         t_fs = 0.5 * full * (wf * wf - w1 * w1) / power  # Eq. 46 (Eq. 52 with full inertia)
         if ms.settles:  # at full power to where the settling ramp takes over
-            swing = 2.0 * math.pi / hub_swing_frequency(m, r, ms.hub_inertia, lf, wf)
-            w_s = settling_start_rate(full, swing, power, wf)
+            t_settle = ms.settling_time(wf)
+            w_s = settling_start_rate(full, t_settle, power, wf)
             extras["settling_start_rate_rad_s"] = w_s
             t_fs = 0.5 * full * max(w_s * w_s - w1 * w1, 0.0) / power
-            t_settle = SETTLE_SWINGS * swing
     phases = [PhasePlan(INITIAL_SPIN, 0.0, t_spin), PhasePlan(DEPLOYMENT, t_spin, t_dep)]
     if ms.has_final_spin:
         phases.append(PhasePlan(FINAL_SPIN, t_spin + t_dep, t_fs))

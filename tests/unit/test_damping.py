@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from sling_ros.core.config import ConfigError
-from sling_ros.core.damping import (SETTLE_SWINGS, STOP_ANGLE, damped_rate, mission_gains,
-                                    mission_reference, settling_ramp, settling_start_rate)
+from sling_ros.core.damping import (STOP_ANGLE, damped_rate, mission_gains, mission_reference,
+                                    settling_ramp, settling_start_rate)
 from sling_ros.core.dynamics import PlantParams, SlingState, accelerations, hub_torque_for
 from sling_ros.core.errors import InfeasibleError
 from sling_ros.core.phases import prepare
@@ -245,15 +245,14 @@ def test_the_settling_ramp_lands_on_the_final_rate():
     from further down it is longer, from nearer the final rate it brakes what its
     shortest area would gain too much; each starts at the full power's torque and
     ends at 0, both without a step, with the sling on the final rate."""
-    inertia, swing, power, wf = 4.2e11, 19.4, 5000.0, 0.05
-    shortest = SETTLE_SWINGS * swing
-    w_b = settling_start_rate(inertia, swing, power, wf)
-    planned = settling_ramp(inertia, swing, power, w_b, wf)
+    inertia, shortest, power, wf = 4.2e11, 194.0, 5000.0, 0.05
+    w_b = settling_start_rate(inertia, shortest, power, wf)
+    planned = settling_ramp(inertia, shortest, power, w_b, wf)
     assert planned.duration == pytest.approx(shortest) and planned.brake == pytest.approx(
         0.0, abs=1e-9 * planned.torque0)
-    longer = settling_ramp(inertia, swing, power, w_b - 1e-4, wf)
+    longer = settling_ramp(inertia, shortest, power, w_b - 1e-4, wf)
     assert longer.duration > 2.0 * shortest and longer.brake == 0.0
-    nearer = settling_ramp(inertia, swing, power, 0.5 * (w_b + wf), wf)
+    nearer = settling_ramp(inertia, shortest, power, 0.5 * (w_b + wf), wf)
     assert nearer.duration == shortest and 0.0 < nearer.brake < 0.5 * nearer.torque0
     for ramp, rate0 in ((planned, w_b), (longer, w_b - 1e-4), (nearer, 0.5 * (w_b + wf))):
         h = 1e-6 * ramp.duration
@@ -261,3 +260,14 @@ def test_the_settling_ramp_lands_on_the_final_rate():
         assert ramp.torque(h) == pytest.approx(ramp.torque(0.0), rel=1e-9)  # no step, no kink
         assert abs(ramp.torque(ramp.duration - h)) < 1e-9 * ramp.torque0
         assert ramp.rate(0.0) == rate0 and ramp.rate(ramp.duration) == pytest.approx(wf, rel=1e-12)
+
+
+def test_a_shorter_settling_trades_libration_for_time():
+    """settling_swings: half the ramp is unused power, and a shorter ramp excites more."""
+    runs = {n: simulate(mission("paper_fig6", settling_swings=n, **DAMPED), extend=2000.0)
+            for n in (2.0, 10.0)}
+    times = {n: r.summary["mission_time_s"] for n, r in runs.items()}
+    left = {n: np.abs(after_mission(r)).max() for n, r in runs.items()}
+    assert times[2.0] < times[10.0] and left[2.0] > 10.0 * left[10.0]
+    settle = {n: phase(r, "settling")["duration_s"] for n, r in runs.items()}
+    assert times[10.0] - times[2.0] == pytest.approx(0.5 * (settle[10.0] - settle[2.0]), rel=0.1)
