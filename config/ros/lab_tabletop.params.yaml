@@ -23,6 +23,7 @@
     deploy_law: "measured"
     damping_bandwidth: 1.8973665961010275
     damping_tension_margin: 0.04
+    settling_swings: 10.0
     initial_length: 0.005
 sling_sim:
   ros__parameters:

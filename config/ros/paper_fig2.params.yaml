@@ -23,6 +23,7 @@
     deploy_law: "measured"
     damping_bandwidth: 0.0158113883008419
     damping_tension_margin: 0.04
+    settling_swings: 10.0
     initial_length: 1.0
 sling_sim:
   ros__parameters:

@@ -142,7 +142,7 @@ def cmd_plan(args) -> int:
     print(f"  nominal tension   {fmt_si(pl.nominal_tension, 'N')}")
     print(f"  Eq. 18 bound      {pl.final_spin_accel_bound:.4g} rad/s^2")
     for key, value in pl.extras.items():
-        print(f"  {key:<18}{value:.6g}")
+        print(f"  {key + ' ':<18}{value:.6g}")  # (a long key still gets its space)
     return 0
 
 
