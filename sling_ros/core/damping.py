@@ -317,27 +317,16 @@ class SettlingRamp:
     torque0: float  # N m
     brake: float  # N m
     duration: float  # s
-    rate0: float  # rad/s: the hub at the ramp's start
-    inertia: float  # kg m^2: the deployed sling's, I_hub + m (L + r)^2 (Eq. 45)
-
-    def _x(self, tau: float) -> float:
-        return min(max(tau / self.duration, 0.0), 1.0)
 
     def torque(self, tau: float) -> float:
         """The hub torque (N m) `tau` s into the ramp (0 past its end)."""
-        x = self._x(tau)
+        x = min(max(tau / self.duration, 0.0), 1.0)
         return self.torque0 * (1.0 - _step(x)) - self.brake * 30.0 * x * x * (1.0 - x) ** 2
-
-    def rate(self, tau: float) -> float:
-        """The rigid sling's rate (rad/s) `tau` s into the ramp: the final rate at its end."""
-        x = self._x(tau)
-        area = self.torque0 * (x - x ** 4 * (2.5 - 3.0 * x + x * x)) - self.brake * _step(x)
-        return self.rate0 + self.duration * area / self.inertia
 
 
 def _step(x: float) -> float:
     """S(x) = 10 x^3 - 15 x^4 + 6 x^5: 0 to 1 on [0, 1], its rate and acceleration 0 at
-    both ends (its integral from 0 is x^4 (2.5 - 3 x + x^2))."""
+    both ends."""
     return x ** 3 * (10.0 - 15.0 * x + 6.0 * x * x)
 
 
@@ -351,7 +340,7 @@ def settling_ramp(inertia: float, shortest: float, power: float, rate0: float,
     torque0 = min(power / rate0, torque_limit)
     gain = inertia * (final_rate - rate0)  # N m s the ramp must give
     duration = max(2.0 * gain / torque0, shortest)
-    return SettlingRamp(torque0, 0.5 * torque0 - gain / duration, duration, rate0, inertia)
+    return SettlingRamp(torque0, 0.5 * torque0 - gain / duration, duration)
 
 
 def settling_start_rate(inertia: float, shortest: float, power: float, final_rate: float

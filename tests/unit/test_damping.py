@@ -259,7 +259,10 @@ def test_the_settling_ramp_lands_on_the_final_rate():
         assert ramp.torque(0.0) == pytest.approx(power / rate0, rel=1e-12)
         assert ramp.torque(h) == pytest.approx(ramp.torque(0.0), rel=1e-9)  # no step, no kink
         assert abs(ramp.torque(ramp.duration - h)) < 1e-9 * ramp.torque0
-        assert ramp.rate(0.0) == rate0 and ramp.rate(ramp.duration) == pytest.approx(wf, rel=1e-12)
+        tau = np.linspace(0.0, ramp.duration, 20001)  # the rigid sling spun by the ramp
+        torque = np.array([ramp.torque(t) for t in tau])
+        gained = float(np.sum(0.5 * (torque[1:] + torque[:-1]) * np.diff(tau))) / inertia
+        assert gained == pytest.approx(wf - rate0, rel=1e-8)  # the gap, to the rule's error
 
 
 def test_a_shorter_settling_trades_libration_for_time():
